@@ -1,0 +1,48 @@
+"""flexwheel_jax: a differentiable model of a flexible metal wheel on soft lunar soil.
+
+The library never enables float64 on import; call
+``jax.config.update("jax_enable_x64", True)`` for the full-accuracy (1e-8) model.
+"""
+
+from . import status
+from .params import JLU_M1, REFERENCE_WHEEL, Soil, Wheel, validate_inputs
+from .quadrature import DEFAULT_NODES
+from .roots import RootInfo, increasing_root
+from .soil_mechanics import terzaghi_factors
+from .static import StaticState, solve_static, static_sinkage
+from .traction import (
+    SINKAGE_MODELS,
+    Traction,
+    bulldozing_resistance,
+    lyasko_sinkage,
+    traction,
+    traction_from_static,
+    traction_point,
+    tread_thrust,
+)
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "DEFAULT_NODES",
+    "JLU_M1",
+    "REFERENCE_WHEEL",
+    "RootInfo",
+    "SINKAGE_MODELS",
+    "Soil",
+    "StaticState",
+    "Traction",
+    "Wheel",
+    "bulldozing_resistance",
+    "increasing_root",
+    "lyasko_sinkage",
+    "solve_static",
+    "static_sinkage",
+    "status",
+    "terzaghi_factors",
+    "traction",
+    "traction_from_static",
+    "traction_point",
+    "tread_thrust",
+    "validate_inputs",
+]

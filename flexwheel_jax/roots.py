@@ -1,0 +1,102 @@
+"""Scalar root finding with implicit differentiation, usable under `jit` and `vmap`.
+
+The forward solve is a bracketed, safeguarded Newton iteration (Newton steps that leave
+the bracket fall back to bisection). Derivatives never flow through the iterations:
+`jax.lax.custom_root` applies the implicit function theorem at the solution,
+
+    dx*/dp = -(dF/dx)^-1 dF/dp     at F(x*, p) = 0,
+
+for both forward (`jvp`/`jacfwd`) and reverse (`grad`/`vjp`) mode.
+"""
+
+from __future__ import annotations
+
+from typing import Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Bool, Float, Int
+
+__all__ = ["RootInfo", "increasing_root"]
+
+
+class RootInfo(NamedTuple):
+    """Diagnostics of a root solve (per lane).
+
+    Attributes:
+        bracketed: the residual changes sign on [lower, upper] (a root exists there).
+        converged: the step fell below the tolerance within `max_steps`.
+        steps: Newton/bisection steps taken.
+    """
+
+    bracketed: Bool[Array, ""]
+    converged: Bool[Array, ""]
+    steps: Int[Array, ""]
+
+
+def increasing_root(
+    residual: Callable[[Array], Array],
+    lower: Float[Array, ""],
+    upper: Float[Array, ""],
+    guess: Float[Array, ""],
+    *,
+    rtol: float | None = None,
+    max_steps: int = 64,
+) -> tuple[Float[Array, ""], RootInfo]:
+    """Root x* in (lower, upper] of a residual that is negative at `lower` and positive at `upper`.
+
+    Args:
+        residual: scalar function F(x); it may close over traced parameters, which are
+            the quantities differentiated through (implicitly).
+        lower: bracket end where F < 0 (not evaluated; the caller guarantees the sign).
+        upper: bracket end; if F(upper) < 0 there is no root and `info.bracketed` is False
+            (the returned x is then `upper`, a finite placeholder).
+        guess: starting point, clipped into the bracket.
+        rtol: relative step tolerance; default 32 machine epsilons of the dtype.
+        max_steps: iteration cap (static).
+
+    Returns:
+        The root (differentiable through `custom_root`) and a `RootInfo`.
+    """
+    dtype = jnp.result_type(guess)
+    eps = jnp.finfo(dtype).eps
+    tol = 32 * eps if rtol is None else rtol
+    lower = jax.lax.stop_gradient(jnp.asarray(lower, dtype))
+    upper = jax.lax.stop_gradient(jnp.asarray(upper, dtype))
+    guess = jax.lax.stop_gradient(jnp.asarray(guess, dtype))
+
+    def solve(f, x0):
+        f_upper = f(upper)
+        bracketed = f_upper >= 0
+        width = upper - lower
+        x0 = jnp.clip(x0, lower + 0.01 * width, upper)
+
+        def cond(state):
+            x, lo, hi, steps, done = state
+            return (~done) & (steps < max_steps)
+
+        def body(state):
+            x, lo, hi, steps, done = state
+            fx, dfx = jax.jvp(f, (x,), (jnp.ones_like(x),))
+            lo = jnp.where(fx < 0, x, lo)
+            hi = jnp.where(fx < 0, hi, x)
+            newton = x - fx / jnp.where(dfx > 0, dfx, 1.0)
+            ok = (dfx > 0) & (newton > lo) & (newton < hi)
+            x_new = jnp.where(ok, newton, 0.5 * (lo + hi))
+            small = jnp.abs(x_new - x) <= tol * jnp.abs(x_new)
+            done = (fx == 0) | small | (hi - lo <= tol * jnp.abs(hi))
+            x_new = jnp.where(fx == 0, x, x_new)
+            return x_new, lo, hi, steps + 1, done
+
+        state = (x0, lower, upper, jnp.zeros((), jnp.int32), ~bracketed)
+        x, _, _, steps, done = jax.lax.while_loop(cond, body, state)
+        x = jnp.where(bracketed, x, upper)
+        return x, RootInfo(bracketed=bracketed, converged=done & bracketed, steps=steps)
+
+    def tangent_solve(g, y):
+        slope = g(jnp.ones_like(y))
+        # Invalid lanes (no root) may have a zero slope: keep their tangents finite.
+        safe = jnp.where(jnp.abs(slope) > 0, slope, 1.0)
+        return y / safe
+
+    return jax.lax.custom_root(residual, guess, solve, tangent_solve, has_aux=True)

@@ -1,0 +1,214 @@
+"""Static balance of the flexible wheel (Eq. 1–11) and of the rigid-rim baseline.
+
+Flexible wheel: the unknown is the half-angle theta_c of the flattened section BC
+(deformation d = 2 r sin^2(theta_c/2)). For a trial theta_c,
+
+    W1 = k1 d + k2 d^2                                   (Eq. 1, 3)
+    p_g = W1 / (l_t B*) = (k1 + k2 d) tan(theta_c/2) / (2 B*)   (Eq. 5, 7; exact, no 0/0)
+    z_e = (p_g / k)^(1/n),   k = kc/B* + kphi            (Eq. 4 with B -> B*)
+    theta_1 = acos((r - d - z_e)/r)                      (Eq. 9)
+    F1 = B* k r^(n+1) int_{theta_c}^{theta_1} (cos t - cos theta_1)^n cos t dt   (Eq. 11)
+
+and the balance 2 F1 + W1 = W (Eq. 2) is solved by a bracketed Newton iteration with
+implicit differentiation (`roots.increasing_root`). The bracket is theta_c in (0, theta_W]
+where W1(d_W) = W: the residual is -W at 0 and >= 0 at d_W.
+
+Rigid wheel: d = 0, theta_c = 0, and W = 2 B* k r^(n+1) int_0^{theta_1} (...) cos t dt is
+solved for theta_1 in (0, pi/2]; z_e = r (1 - cos theta_1).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, ArrayLike
+
+from . import status as st
+from .contact import arc_nodes, arc_normal_cos
+from .geometry import angle_from_height, deformation_from_flat_angle, flat_length, hard_ground_load
+from .params import Soil, Wheel, canonicalize, is_concrete, validate_inputs
+from .quadrature import DEFAULT_NODES
+from .roots import increasing_root
+from .soil_mechanics import bekker_modulus, safe_power
+
+__all__ = ["StaticState", "static_sinkage", "solve_static"]
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class StaticState:
+    """Static equilibrium of one wheel (arrays, SI units).
+
+    Attributes:
+        deformation: wheel deformation d (m).
+        sinkage: static sinkage z_e (m), Eq. 4.
+        entry_angle: static entry angle theta_1 (rad), Eq. 9.
+        flat_angle: half-angle of the flat section theta_c (rad), Eq. 10.
+        flat_length: l_t (m), Eq. 7.
+        ground_pressure: p_g = k z_e^n (Pa), Eq. 5.
+        arc_force: support of one arc F1 (N), Eq. 11.
+        flat_force: support of the flat section W1 (N), Eq. 1, 3.
+        modulus: Bekker modulus k = kc/B* + kphi (N/m^(n+2)).
+        status: bit flags (`flexwheel_jax.status`), 0 when valid.
+        steps: iteration steps used by the root solve.
+    """
+
+    deformation: Array
+    sinkage: Array
+    entry_angle: Array
+    flat_angle: Array
+    flat_length: Array
+    ground_pressure: Array
+    arc_force: Array
+    flat_force: Array
+    modulus: Array
+    status: Array
+    steps: Array
+
+    @property
+    def valid(self) -> Array:
+        """True where the static state is physically represented (status == 0)."""
+        return self.status == 0
+
+
+def _flexible_balance(wheel: Wheel, soil: Soil, load, nodes: int):
+    radius = wheel.radius
+    eq_width = wheel.equivalent_width
+    modulus = bekker_modulus(soil.kc, soil.kphi, eq_width)
+
+    def state(flat_angle):
+        deformation = deformation_from_flat_angle(flat_angle, radius)
+        flat_force = hard_ground_load(deformation, wheel.k1, wheel.k2)
+        pressure = (wheel.k1 + wheel.k2 * deformation) * jnp.tan(0.5 * flat_angle) / (2.0 * eq_width)
+        sinkage = safe_power(pressure / modulus, 1.0 / soil.n)
+        entry_angle, below_axle = angle_from_height(deformation + sinkage, radius)
+        arc = arc_nodes(entry_angle, flat_angle, soil.n, nodes)
+        arc_force = eq_width * radius * arc_normal_cos(arc, modulus, radius, soil.n)
+        return dict(deformation=deformation, sinkage=sinkage, entry_angle=entry_angle,
+                    flat_force=flat_force, arc_force=arc_force, pressure=pressure,
+                    below_axle=below_axle)
+
+    def residual(flat_angle):
+        s = state(flat_angle)
+        return (2.0 * s["arc_force"] + s["flat_force"] - load) / load
+
+    # Deformation at which the flat section alone carries the load: W1(d_W) = W.
+    k1, k2 = wheel.k1, wheel.k2
+    full_deformation = 2.0 * load / (k1 + jnp.sqrt(k1 * k1 + 4.0 * k2 * load))
+    upper, fits = angle_from_height(full_deformation, radius)
+    flat_angle, info = increasing_root(residual, jnp.zeros_like(upper), upper, 0.6 * upper)
+    s = state(flat_angle)
+    status = jnp.where(fits | info.bracketed, 0, st.NO_STATIC_EQUILIBRIUM)
+    status |= jnp.where(s["below_axle"], 0, st.SOIL_ABOVE_AXLE_STATIC)
+    status |= jnp.where(info.converged | ~info.bracketed, 0, st.NOT_CONVERGED)
+    return StaticState(
+        deformation=s["deformation"],
+        sinkage=s["sinkage"],
+        entry_angle=s["entry_angle"],
+        flat_angle=flat_angle,
+        flat_length=flat_length(flat_angle, radius),
+        ground_pressure=s["pressure"],
+        arc_force=s["arc_force"],
+        flat_force=s["flat_force"],
+        modulus=modulus,
+        status=status.astype(jnp.int32),
+        steps=info.steps,
+    )
+
+
+def _rigid_balance(wheel: Wheel, soil: Soil, load, nodes: int):
+    radius = wheel.radius
+    eq_width = wheel.equivalent_width
+    modulus = bekker_modulus(soil.kc, soil.kphi, eq_width)
+    zero = jnp.zeros_like(radius * load)
+
+    def arc_force(entry_angle):
+        arc = arc_nodes(entry_angle, zero, soil.n, nodes)
+        return eq_width * radius * arc_normal_cos(arc, modulus, radius, soil.n)
+
+    def residual(entry_angle):
+        return (2.0 * arc_force(entry_angle) - load) / load
+
+    upper = jnp.full_like(zero, 0.5 * jnp.pi)
+    entry_angle, info = increasing_root(residual, zero, upper, jnp.full_like(zero, 0.3))
+    sinkage = deformation_from_flat_angle(entry_angle, radius)
+    status = jnp.where(info.bracketed, 0, st.SOIL_ABOVE_AXLE_STATIC)
+    status |= jnp.where(info.converged | ~info.bracketed, 0, st.NOT_CONVERGED)
+    return StaticState(
+        deformation=zero,
+        sinkage=sinkage,
+        entry_angle=entry_angle,
+        flat_angle=zero,
+        flat_length=zero,
+        ground_pressure=modulus * safe_power(sinkage, soil.n),
+        arc_force=arc_force(entry_angle),
+        flat_force=zero,
+        modulus=modulus + zero,
+        status=status.astype(jnp.int32),
+        steps=info.steps,
+    )
+
+
+def solve_static(wheel: Wheel, soil: Soil, load, nodes: int = DEFAULT_NODES) -> StaticState:
+    """Static balance on canonical (same-dtype, in-range) inputs; traceable, no checks.
+
+    Prefer `static_sinkage`, which validates and canonicalises. Scalar inputs only:
+    batch with `jax.vmap`.
+    """
+    if wheel.rigid:
+        return _rigid_balance(wheel, soil, load, nodes)
+    return _flexible_balance(wheel, soil, load, nodes)
+
+
+def static_sinkage(wheel: Wheel, soil: Soil, load: ArrayLike, *, nodes: int = DEFAULT_NODES,
+                   check: bool = True) -> StaticState:
+    """Static sinkage and deformation of a wheel under a vertical load (Eq. 1–11).
+
+    Args:
+        wheel: the wheel (`Wheel`; `rigid=True` for the rigid baseline).
+        soil: the soil (`Soil`).
+        load: vertical wheel load W (N), > 0.
+        nodes: quadrature nodes per arc (static).
+        check: in an eager call, raise `ValueError` for out-of-range inputs and for
+            states the model cannot represent. Under `jit`/`vmap` nothing is raised:
+            read `result.status` / `result.valid`.
+
+    Returns:
+        A `StaticState`. Batched inputs (arrays) are mapped element-wise.
+    """
+    eager = check and is_concrete(wheel, soil, load)
+    if eager:
+        validate_inputs(wheel, soil, load)
+    state = _static_batched(wheel, soil, load, nodes)
+    if eager:
+        st.raise_for_status(state.status, "static_sinkage")
+    return state
+
+
+def _static_point(wheel, soil, load, nodes):
+    wheel, soil, load, _, ok = canonicalize(wheel, soil, load)
+    state = solve_static(wheel, soil, load, nodes)
+    return dataclasses.replace(state, status=state.status | jnp.where(ok, 0, st.INVALID_INPUT).astype(jnp.int32))
+
+
+_static_jit = jax.jit(_static_point, static_argnums=3)
+
+
+def _static_batched(wheel, soil, load, nodes):
+    return broadcast_map(lambda w, s, l: _static_jit(w, s, l, nodes), (wheel, soil, load))
+
+
+def broadcast_map(fn, args):
+    """Apply a scalar function element-wise over broadcast pytree arguments (vmap over a flat batch)."""
+    leaves, treedef = jax.tree_util.tree_flatten(args)
+    shape = jnp.broadcast_shapes(*[jnp.shape(leaf) for leaf in leaves])
+    if shape == ():
+        return fn(*args)
+    size = 1
+    for dim in shape:
+        size *= dim
+    flat = [jnp.reshape(jnp.broadcast_to(leaf, shape), (size,)) for leaf in leaves]
+    out = jax.vmap(fn)(*jax.tree_util.tree_unflatten(treedef, flat))
+    return jax.tree_util.tree_map(lambda x: jnp.reshape(x, shape + jnp.shape(x)[1:]), out)

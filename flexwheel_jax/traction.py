@@ -1,0 +1,226 @@
+"""Dynamic wheel–soil interaction: sinkage models, resistances, thrust, drawbar pull, torque (Eq. 12, 25–36).
+
+Given the static state (deformation d, static sinkage z_e, theta_c, l_t, W1) and a slip i:
+
+    z' = (1 + i)/(1 - 0.5 i) z_e                     ("lyasko", Eq. 12)   or
+    F_z(z') = W                                      ("equilibrium", root with implicit derivative)
+    theta_1 = acos((r - d - z')/r),  theta_2 = acos((r - d - rho z')/r)
+    R_c = B* r [int_AB sigma_1 sin t dt - int_CD sigma_2 sin t dt]                       (Eq. 26)
+    H   = B* r int_AB tau_1 cos t dt + B* int_0^{l_t} tau_BC dx + B* r int_CD tau_2 cos t dt   (Eq. 31)
+    T   = B* r^2 int_AB tau_1 dt + B* r cos(theta_c) int_0^{l_t} tau_BC dx + B* r^2 int_CD tau_2 dt (Eq. 36)
+    F_z = B* r int_AB (sigma_1 cos t + tau_1 sin t) dt + W1 + B* r int_CD (sigma_2 cos t - tau_2 sin t) dt (Eq. 25)
+    R_b (Eq. 27–30, full width B),  F_p (Eq. 32–33, full width B, q = sigma_BC = k z'^n)
+    DP = H + F_p - R_c - R_b                                                              (Eq. 34–35)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, ArrayLike
+
+from . import status as st
+from .contact import flat_shear_integral, front_arc, rear_arc
+from .geometry import angle_from_height
+from .params import Soil, Wheel, canonicalize, is_concrete, validate_inputs
+from .quadrature import DEFAULT_NODES
+from .roots import increasing_root
+from .soil_mechanics import passive_factor, safe_power, terzaghi_factors
+from .static import StaticState, broadcast_map, solve_static
+
+__all__ = [
+    "SINKAGE_MODELS",
+    "Traction",
+    "traction",
+    "traction_from_static",
+    "lyasko_sinkage",
+    "bulldozing_resistance",
+    "tread_thrust",
+]
+
+SINKAGE_MODELS = ("lyasko", "equilibrium")
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Traction:
+    """Traction performance at one operating point (arrays, SI units).
+
+    Attributes:
+        sinkage: dynamic sinkage z' (m).
+        entry_angle: theta_1 (rad). exit_angle: theta_2 (rad). flat_angle: theta_c (rad).
+        deformation: wheel deformation d (m).
+        thrust: H, shear thrust of the carcasses (N), Eq. 31.
+        tread_thrust: F_p, passive thrust of one tread strip (N), Eq. 32.
+        compaction_resistance: R_c (N), Eq. 26.
+        bulldozing_resistance: R_b (N), Eq. 27.
+        drawbar_pull: DP = H + F_p - R_c - R_b (N), Eq. 35.
+        torque: driving torque T (N·m), Eq. 36.
+        vertical_force: F_z, vertical soil reaction (N), Eq. 25 (equals the load for "equilibrium").
+        status: bit flags (`flexwheel_jax.status`), 0 where valid.
+    """
+
+    sinkage: Array
+    entry_angle: Array
+    exit_angle: Array
+    flat_angle: Array
+    deformation: Array
+    thrust: Array
+    tread_thrust: Array
+    compaction_resistance: Array
+    bulldozing_resistance: Array
+    drawbar_pull: Array
+    torque: Array
+    vertical_force: Array
+    status: Array
+
+    @property
+    def valid(self) -> Array:
+        """True where the model represents the operating point (status == 0)."""
+        return self.status == 0
+
+
+def lyasko_sinkage(static_sinkage: ArrayLike, slip: ArrayLike) -> Array:
+    """Slip sinkage z' = (1 + i)/(1 - 0.5 i) z_e (m), Eq. 12 (Lyasko 2010)."""
+    return (1.0 + slip) / (1.0 - 0.5 * slip) * static_sinkage
+
+
+def bulldozing_resistance(width, entry_angle, sinkage, static_sinkage, soil: Soil) -> Array:
+    """Bulldozing resistance R_b (N), Eq. 27–30, over the full width B.
+
+    R_b = B sin(theta_1 + phi)/(2 sin theta_1 cos phi) (2 z' c K_c + gamma z'^2 K_gamma)
+          + pi l^3 gamma (90 - phi_deg)/540 + c pi l^2/180 + c l^2 tan(45 deg + phi/2),
+    l = z_e tan^2(45 deg - phi/2) (the static sinkage, Eq. 30).
+    """
+    phi, c, gamma = soil.phi, soil.c, soil.unit_weight
+    factors = terzaghi_factors(phi)
+    wedge = width * jnp.sin(entry_angle + phi) / (2.0 * jnp.sin(entry_angle) * jnp.cos(phi))
+    front = wedge * (2.0 * sinkage * c * factors["K_c"] + gamma * sinkage**2 * factors["K_gamma"])
+    fracture = static_sinkage * jnp.tan(0.25 * jnp.pi - 0.5 * phi) ** 2
+    phi_deg = phi * (180.0 / math.pi)
+    sides = (jnp.pi * fracture**3 * gamma * (90.0 - phi_deg) / 540.0
+             + c * jnp.pi * fracture**2 / 180.0
+             + c * fracture**2 * jnp.tan(0.25 * jnp.pi + 0.5 * phi))
+    return front + sides
+
+
+def tread_thrust(width, lug_height, surcharge, soil: Soil) -> Array:
+    """Passive thrust of one tread strip F_p = B (gamma h^2 N_phi/2 + q h N_phi + 2 c h N_phi) (N), Eq. 32–33."""
+    n_phi = passive_factor(soil.phi)
+    h = lug_height
+    return width * n_phi * (0.5 * soil.unit_weight * h * h + surcharge * h + 2.0 * soil.c * h)
+
+
+def _contact(static: StaticState, wheel: Wheel, soil: Soil, slip, sinkage, nodes: int):
+    """Contact forces for a trial dynamic sinkage z' (m)."""
+    radius = wheel.radius
+    eq_width = wheel.equivalent_width
+    k = static.modulus
+    entry_angle, below_axle = angle_from_height(static.deformation + sinkage, radius)
+    exit_angle, _ = angle_from_height(static.deformation + wheel.rebound * sinkage, radius)
+    common = dict(slip=slip, radius=radius, modulus=k, n=soil.n, c=soil.c, phi=soil.phi, K=soil.K, nodes=nodes)
+    front = front_arc(entry_angle, static.flat_angle, **common)
+    rear_start = front.displacement_at_flat + slip * static.flat_length
+    rear = rear_arc(exit_angle, static.flat_angle, displacement_at_rear_flat=rear_start, **common)
+    flat_stress = k * safe_power(sinkage, soil.n)
+    flat = flat_shear_integral(flat_stress, front.displacement_at_flat, slip, static.flat_length,
+                               soil.c, soil.phi, soil.K)
+    arm = eq_width * radius
+    return dict(
+        entry_angle=entry_angle,
+        exit_angle=exit_angle,
+        below_axle=below_axle,
+        flat_stress=flat_stress,
+        compaction=arm * (front.normal_sin - rear.normal_sin),
+        thrust=arm * (front.shear_cos + rear.shear_cos) + eq_width * flat,
+        torque=arm * radius * (front.shear + rear.shear) + arm * jnp.cos(static.flat_angle) * flat,
+        vertical=arm * (front.normal_cos + front.shear_sin) + static.flat_force
+        + arm * (rear.normal_cos - rear.shear_sin),
+    )
+
+
+def traction_from_static(static: StaticState, wheel: Wheel, soil: Soil, load, slip,
+                         sinkage_model: str = "lyasko", nodes: int = DEFAULT_NODES) -> Traction:
+    """Dynamic traction from a solved static state, on canonical inputs (traceable, no checks).
+
+    Scalar inputs only (batch with `jax.vmap`); used by `traction` and by sweeps, which
+    solve the static balance once per geometry and reuse it for every slip.
+    """
+    flag = jnp.zeros((), jnp.int32)
+    if sinkage_model == "lyasko":
+        sinkage = lyasko_sinkage(static.sinkage, slip)
+    elif sinkage_model == "equilibrium":
+        def residual(z):
+            return (_contact(static, wheel, soil, slip, z, nodes)["vertical"] - load) / load
+
+        upper = jnp.maximum(wheel.radius - static.deformation, 0.0)
+        guess = jnp.minimum(lyasko_sinkage(static.sinkage, slip), 0.9 * upper)
+        sinkage, info = increasing_root(residual, jnp.zeros_like(upper), upper, guess)
+        flag = jnp.where(info.bracketed, 0, st.NO_DYNAMIC_EQUILIBRIUM)
+        flag |= jnp.where(info.converged | ~info.bracketed, 0, st.NOT_CONVERGED)
+    else:
+        raise ValueError(f"sinkage_model = {sinkage_model!r} is not one of {SINKAGE_MODELS}")
+    forces = _contact(static, wheel, soil, slip, sinkage, nodes)
+    flag |= jnp.where(forces["below_axle"], 0, st.SOIL_ABOVE_AXLE)
+    bulldozing = bulldozing_resistance(wheel.width, forces["entry_angle"], sinkage, static.sinkage, soil)
+    tread = tread_thrust(wheel.width, wheel.lug_height, forces["flat_stress"], soil)
+    return Traction(
+        sinkage=sinkage,
+        entry_angle=forces["entry_angle"],
+        exit_angle=forces["exit_angle"],
+        flat_angle=static.flat_angle,
+        deformation=static.deformation,
+        thrust=forces["thrust"],
+        tread_thrust=tread,
+        compaction_resistance=forces["compaction"],
+        bulldozing_resistance=bulldozing,
+        drawbar_pull=forces["thrust"] + tread - forces["compaction"] - bulldozing,
+        torque=forces["torque"],
+        vertical_force=forces["vertical"],
+        status=(static.status | flag).astype(jnp.int32),
+    )
+
+
+def traction_point(wheel: Wheel, soil: Soil, load, slip, sinkage_model: str = "lyasko",
+                   nodes: int = DEFAULT_NODES) -> Traction:
+    """Scalar traction with canonicalisation and the input-range flag (traceable, no raising)."""
+    wheel, soil, load, slip, ok = canonicalize(wheel, soil, load, slip)
+    static = solve_static(wheel, soil, load, nodes)
+    result = traction_from_static(static, wheel, soil, load, slip, sinkage_model, nodes)
+    return dataclasses.replace(result, status=result.status | jnp.where(ok, 0, st.INVALID_INPUT).astype(jnp.int32))
+
+
+_traction_jit = jax.jit(traction_point, static_argnums=(4, 5))
+
+
+def traction(wheel: Wheel, soil: Soil, load: ArrayLike, slip: ArrayLike, *,
+             sinkage_model: str = "lyasko", nodes: int = DEFAULT_NODES, check: bool = True) -> Traction:
+    """Traction performance of a wheel on soil at a load and slip (Eq. 1–36).
+
+    Args:
+        wheel: the wheel (`Wheel`; `rigid=True` for the rigid-rim baseline).
+        soil: the soil (`Soil`).
+        load: vertical wheel load W (N), > 0.
+        slip: slip ratio i = 1 - v/(omega r) (-), in [0, 1).
+        sinkage_model: "lyasko" (Eq. 12, the source's) or "equilibrium" (F_z = W).
+        nodes: quadrature nodes per contact arc (static; 32 gives ~1e-12 relative accuracy).
+        check: in an eager call, raise `ValueError` for out-of-range inputs and for states
+            the model cannot represent. Under `jit`/`vmap`/`grad` nothing is raised: the
+            result's `status`/`valid` flag each lane, whose numbers are then finite placeholders.
+
+    Returns:
+        A `Traction`. Array inputs broadcast against each other and are mapped element-wise.
+    """
+    if sinkage_model not in SINKAGE_MODELS:
+        raise ValueError(f"sinkage_model = {sinkage_model!r} is not one of {SINKAGE_MODELS}")
+    eager = check and is_concrete(wheel, soil, load, slip)
+    if eager:
+        validate_inputs(wheel, soil, load, slip)
+    result = broadcast_map(lambda w, s, l, i: _traction_jit(w, s, l, i, sinkage_model, nodes),
+                           (wheel, soil, load, slip))
+    if eager:
+        st.raise_for_status(result.status, f"traction ({sinkage_model})")
+    return result
