@@ -1,0 +1,22 @@
+"""Shared test helpers: central finite differences and relative comparisons."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def central_difference(fn, x: float, rel_step: float = 1e-6, abs_step: float = 1e-9) -> float:
+    """Fourth-order central difference of a scalar function fn at x.
+
+    step h = max(|x| rel_step, abs_step); error O(h^4) plus round-off eps |f| / h.
+    """
+    h = max(abs(x) * rel_step, abs_step)
+    f = lambda v: float(fn(v))
+    return (-f(x + 2 * h) + 8 * f(x + h) - 8 * f(x - h) + f(x - 2 * h)) / (12 * h)
+
+
+def relative_error(value, reference, scale=None) -> float:
+    """|value - reference| / scale, with scale = |reference| unless given (e.g. the load)."""
+    value, reference = np.asarray(value, float), np.asarray(reference, float)
+    scale = np.abs(reference) if scale is None else np.asarray(scale, float)
+    return float(np.max(np.abs(value - reference) / np.maximum(scale, 1e-300)))
