@@ -71,7 +71,7 @@ def _bekker_ratio(t, te):
 
 # --------------------------------------------------------------------------- soil helpers
 def terzaghi_factors(phi):
-    """Terzaghi bearing factors and bulldozing coefficients (items 8; Eqs. 28-29), phi in rad."""
+    """Terzaghi bearing factors and bulldozing coefficients (item 8; Eqs. 27-29), phi in rad."""
     tp = math.tan(phi)
     N_q = math.exp((1.5 * math.pi - phi) * tp) / (2.0 * math.cos(math.pi / 4 + phi / 2) ** 2)
     N_c = (N_q - 1.0) / tp
@@ -87,9 +87,10 @@ def _check(wheel, soil, load, slip=0.0):
                     ("density", soil["density"]), ("gravity", soil["gravity"]), ("load", load)]:
         if not v > 0:
             raise ValueError(f"{name} = {v!r} must be > 0")
-    for name, v, lo, hi in [("lam", wheel["lam"], 0.0, 1.0), ("rebound", wheel["rebound"], 0.0, 1.0)]:
-        if not lo < v <= hi:
-            raise ValueError(f"{name} = {v!r} must be in ({lo}, {hi}]")
+    if not 0.0 < wheel["lam"] <= 1.0:
+        raise ValueError(f"lam = {wheel['lam']!r} must be in (0, 1]")
+    if not 0.0 <= wheel["rebound"] <= 1.0:
+        raise ValueError(f"rebound = {wheel['rebound']!r} must be in [0, 1]")
     if not 0.0 < soil["phi"] < math.pi / 2:
         raise ValueError(f"phi = {soil['phi']!r} rad must be in (0, pi/2)")
     if not 0.0 <= slip < 1.0:
@@ -103,10 +104,11 @@ def _pressure_constant(wheel, soil):
 
 def _entry_angle(r, depth, what):
     """acos((r - depth)/r); depth below the axle centre is r - depth >= 0 (theta <= pi/2)."""
-    if r - depth < 0.0:
+    x = (r - depth) / r
+    if x < -4 * np.finfo(float).eps:                       # tolerate rounding at theta = pi/2
         raise ValueError(f"{what}: the soil would rise above the axle (depth {depth:.6g} m > "
                          f"radius {r:.6g} m, entry angle beyond 90 deg)")
-    return math.acos((r - depth) / r)
+    return math.acos(max(x, 0.0))
 
 
 def _arc_integral(te, ta, n, weight, method):

@@ -91,7 +91,9 @@ def increasing_root(
         state = (x0, lower, upper, jnp.zeros((), jnp.int32), ~bracketed)
         x, _, _, steps, done = jax.lax.while_loop(cond, body, state)
         x = jnp.where(bracketed, x, upper)
-        return x, RootInfo(bracketed=bracketed, converged=done & bracketed, steps=steps)
+        # Auxiliary outputs travel as floats: custom_root's JVP rule gives aux a float tangent.
+        aux = jnp.stack([bracketed, done & bracketed, steps]).astype(dtype)
+        return x, aux
 
     def tangent_solve(g, y):
         slope = g(jnp.ones_like(y))
@@ -99,4 +101,6 @@ def increasing_root(
         safe = jnp.where(jnp.abs(slope) > 0, slope, 1.0)
         return y / safe
 
-    return jax.lax.custom_root(residual, guess, solve, tangent_solve, has_aux=True)
+    root, aux = jax.lax.custom_root(residual, guess, solve, tangent_solve, has_aux=True)
+    aux = jax.lax.stop_gradient(aux)
+    return root, RootInfo(bracketed=aux[0] > 0.5, converged=aux[1] > 0.5, steps=aux[2].astype(jnp.int32))

@@ -1,0 +1,456 @@
+"""Local sensitivities (elasticities) and Monte Carlo propagation of parameter uncertainty.
+
+Every float input of the model — the wheel fields, the soil fields, the load and the slip —
+is packed into one parameter vector p (`PARAMETERS`, SI units, `PARAMETER_UNITS`). For the
+outputs y = (drawbar pull DP (N), dynamic sinkage z' (m), driving torque T (N·m)) the
+derivatives dy/dp come from a single `jax.jacfwd` of `traction_point` (implicit
+differentiation through the sinkage iterations), and
+
+    elasticity          E_yp = (p / y) dy/dp       (-)     "% change of y per % change of p"
+    scaled derivative   S_yp = p dy/dp             (units of y)
+
+S is well defined where y crosses zero (drawbar pull at low slip); E is +-inf there.
+
+`monte_carlo` draws independent normal perturbations p_f = p0_f (1 + cov_f Z_f), Z_f ~ N(0, 1),
+of chosen fields (by default the soil's n, kc, kphi, c, phi, K, density), evaluates the
+model for all samples in one vmapped, jitted call (in fixed-size chunks to bound memory)
+and summarises the drawbar-pull distribution. Draws the model flags invalid (status != 0,
+e.g. phi >= 90 deg or n <= 0, or a sinkage above the axle) are excluded from the
+statistics and counted; nothing is clipped.
+
+The library never enables float64; call ``jax.config.update("jax_enable_x64", True)``
+first for the model's full accuracy.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, ArrayLike, Float, Int
+
+from . import status as st
+from .params import OPERATING_RANGES, SOIL_RANGES, WHEEL_RANGES, Soil, Wheel
+from .quadrature import DEFAULT_NODES
+from .traction import SINKAGE_MODELS, traction_point
+
+__all__ = [
+    "WHEEL_FIELDS",
+    "SOIL_FIELDS",
+    "OPERATING_FIELDS",
+    "PARAMETERS",
+    "PARAMETER_UNITS",
+    "QUANTITIES",
+    "QUANTITY_UNITS",
+    "UNCERTAIN_SOIL_FIELDS",
+    "Sensitivity",
+    "MonteCarloSummary",
+    "QuantityStatistics",
+    "pack_parameters",
+    "unpack_parameters",
+    "model_outputs",
+    "elasticities",
+    "draw_parameters",
+    "monte_carlo",
+]
+
+#: Float fields of `Wheel`, in `Wheel`'s order.
+WHEEL_FIELDS: tuple[str, ...] = tuple(WHEEL_RANGES)
+#: Fields of `Soil`, in `Soil`'s order.
+SOIL_FIELDS: tuple[str, ...] = tuple(SOIL_RANGES)
+#: Operating-point inputs.
+OPERATING_FIELDS: tuple[str, ...] = ("load", "slip")
+#: Every float input of the model, the order of the packed parameter vector.
+PARAMETERS: tuple[str, ...] = WHEEL_FIELDS + SOIL_FIELDS + OPERATING_FIELDS
+#: SI unit of each parameter.
+PARAMETER_UNITS: dict[str, str] = {
+    name: rng[4] for name, rng in {**WHEEL_RANGES, **SOIL_RANGES, **OPERATING_RANGES}.items()
+}
+#: Outputs whose sensitivities are computed (names of `Traction` fields).
+QUANTITIES: tuple[str, ...] = ("drawbar_pull", "sinkage", "torque")
+QUANTITY_UNITS: dict[str, str] = {"drawbar_pull": "N", "sinkage": "m", "torque": "N·m"}
+#: Soil fields perturbed by default in `monte_carlo` (gravity is known exactly).
+UNCERTAIN_SOIL_FIELDS: tuple[str, ...] = ("n", "kc", "kphi", "c", "phi", "K", "density")
+
+_INDEX = {name: i for i, name in enumerate(PARAMETERS)}
+
+
+def _float_dtype(*trees):
+    """The floating dtype the model will compute in for these inputs (JAX's default float
+    unless a leaf carries a wider explicit float dtype)."""
+    dtype = jnp.result_type(float)
+    for leaf in jax.tree_util.tree_leaves(trees):
+        if hasattr(leaf, "dtype") and jnp.issubdtype(leaf.dtype, jnp.floating):
+            dtype = jnp.promote_types(dtype, leaf.dtype)
+    return dtype
+
+
+def pack_parameters(wheel: Wheel, soil: Soil, load: ArrayLike, slip: ArrayLike) -> Float[Array, "... 17"]:
+    """Stack every float input into one vector (last axis ordered as `PARAMETERS`, SI units).
+
+    Array-valued fields broadcast against each other; the result has shape
+    broadcast_shape + (len(PARAMETERS),).
+    """
+    dtype = _float_dtype(wheel, soil, load, slip)
+    values = [getattr(wheel, f) for f in WHEEL_FIELDS] + [getattr(soil, f) for f in SOIL_FIELDS] + [load, slip]
+    values = [jnp.asarray(v, dtype) for v in values]
+    shape = jnp.broadcast_shapes(*[v.shape for v in values])
+    return jnp.stack([jnp.broadcast_to(v, shape) for v in values], axis=-1)
+
+
+def unpack_parameters(vector: Float[Array, " 17"], rigid: bool = False) -> tuple[Wheel, Soil, Array, Array]:
+    """Inverse of `pack_parameters` for one vector: (wheel, soil, load, slip)."""
+    wheel = Wheel(**{f: vector[_INDEX[f]] for f in WHEEL_FIELDS}, rigid=rigid)
+    soil = Soil(**{f: vector[_INDEX[f]] for f in SOIL_FIELDS})
+    return wheel, soil, vector[_INDEX["load"]], vector[_INDEX["slip"]]
+
+
+def model_outputs(vector: Float[Array, " 17"], rigid: bool = False, sinkage_model: str = "lyasko",
+                  nodes: int = DEFAULT_NODES) -> tuple[Float[Array, " 3"], Int[Array, ""]]:
+    """(y, status) for one packed parameter vector: y = (DP (N), z' (m), T (N·m)) in `QUANTITIES` order.
+
+    Traceable and differentiable; invalid inputs give finite placeholders and status != 0.
+    """
+    wheel, soil, load, slip = unpack_parameters(vector, rigid)
+    result = traction_point(wheel, soil, load, slip, sinkage_model, nodes)
+    return jnp.stack([getattr(result, q) for q in QUANTITIES]), result.status
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Sensitivity:
+    """Sensitivities of `QUANTITIES` to `PARAMETERS` at one or more operating points.
+
+    Leading axes (...) are the batch axes of the call (e.g. slip). Axis q follows
+    `quantities`, axis p follows `parameters`.
+
+    Attributes:
+        value: y, the outputs (DP in N, sinkage in m, torque in N·m), shape (..., q).
+        parameter: p, the parameter values (SI), shape (..., p).
+        derivative: dy/dp (units of y per unit of p), shape (..., q, p).
+        elasticity: (p / y) dy/dp (-), shape (..., q, p); +-inf where y == 0 and p dy/dp != 0.
+        scaled_derivative: p dy/dp (units of y), shape (..., q, p).
+        status: model status flags (0 = valid), shape (...).
+        quantities, parameters: the axis labels (static).
+    """
+
+    value: Float[Array, "... q"]
+    parameter: Float[Array, "... p"]
+    derivative: Float[Array, "... q p"]
+    elasticity: Float[Array, "... q p"]
+    scaled_derivative: Float[Array, "... q p"]
+    status: Int[Array, "..."]
+    quantities: tuple[str, ...] = dataclasses.field(default=QUANTITIES, metadata=dict(static=True))
+    parameters: tuple[str, ...] = dataclasses.field(default=PARAMETERS, metadata=dict(static=True))
+
+    @property
+    def valid(self) -> Array:
+        """True where the model represents the operating point (status == 0)."""
+        return self.status == 0
+
+    def get(self, quantity: str, parameter: str, kind: str = "elasticity") -> Array:
+        """One entry, e.g. ``s.get("drawbar_pull", "width")``; kind: elasticity | derivative | scaled_derivative."""
+        if quantity not in self.quantities:
+            raise ValueError(f"quantity {quantity!r} is not one of {self.quantities}")
+        if parameter not in self.parameters:
+            raise ValueError(f"parameter {parameter!r} is not one of {self.parameters}")
+        if kind not in ("elasticity", "derivative", "scaled_derivative"):
+            raise ValueError(f"kind {kind!r} is not one of elasticity, derivative, scaled_derivative")
+        table = getattr(self, kind)
+        return table[..., self.quantities.index(quantity), self.parameters.index(parameter)]
+
+    def table(self, kind: str = "elasticity") -> dict[str, dict[str, np.ndarray]]:
+        """Nested dict {quantity: {parameter: numpy array (...)}}."""
+        return {q: {p: np.asarray(self.get(q, p, kind)) for p in self.parameters} for q in self.quantities}
+
+
+def _sensitivity_point(vector, rigid, sinkage_model, nodes) -> Sensitivity:
+    value, status = model_outputs(vector, rigid, sinkage_model, nodes)
+    # One forward-mode Jacobian: 17 tangents pushed through the model (and through the
+    # implicit-function derivatives of the sinkage roots) in one pass.
+    jac = jax.jacfwd(lambda v: model_outputs(v, rigid, sinkage_model, nodes)[0])(vector)
+    scaled = jac * vector[None, :]
+    nonzero = value != 0
+    safe = jnp.where(nonzero, value, jnp.ones_like(value))
+    elasticity = jnp.where(nonzero[:, None], scaled / safe[:, None], jnp.sign(scaled) * jnp.inf)
+    elasticity = jnp.where(scaled == 0, jnp.zeros_like(elasticity), elasticity)
+    return Sensitivity(value=value, parameter=vector, derivative=jac, elasticity=elasticity,
+                       scaled_derivative=scaled, status=status)
+
+
+_sensitivity_batched = jax.jit(jax.vmap(_sensitivity_point, in_axes=(0, None, None, None)),
+                               static_argnums=(1, 2, 3))
+
+
+def elasticities(wheel: Wheel, soil: Soil, load: ArrayLike, slip: ArrayLike, *,
+                 sinkage_model: str = "lyasko", nodes: int = DEFAULT_NODES) -> Sensitivity:
+    """Elasticities (p/y) dy/dp of drawbar pull, sinkage and torque w.r.t. every float input.
+
+    Parameters p: every float field of `Wheel` (diameter, width, lam, k1, k2, lug_height,
+    rebound), of `Soil` (n, kc, kphi, c, phi, K, density, gravity), the load W (N) and the
+    slip i (-). All derivatives come from one `jax.jacfwd` of the packed model; the call
+    is jitted and vmapped over the broadcast batch of its inputs (e.g. an array of slips).
+
+    Args:
+        wheel, soil: the design and soil (fields may be arrays; they broadcast).
+        load: vertical load W (N). slip: slip ratio i (-); an array gives one row per slip.
+        sinkage_model: "lyasko" or "equilibrium". nodes: quadrature nodes per arc.
+
+    Returns:
+        A `Sensitivity` with batch shape = broadcast shape of the inputs. Invalid points
+        are not raised: check `.status` / `.valid` (their derivatives are zero placeholders).
+
+    Under `jit`/`vmap` this function is traceable as well (pass scalar inputs).
+    """
+    if sinkage_model not in SINKAGE_MODELS:
+        raise ValueError(f"sinkage_model = {sinkage_model!r} is not one of {SINKAGE_MODELS}")
+    vectors = pack_parameters(wheel, soil, load, slip)
+    shape = vectors.shape[:-1]
+    flat = vectors.reshape((-1, len(PARAMETERS)))
+    out = _sensitivity_batched(flat, wheel.rigid, sinkage_model, nodes)
+    return jax.tree_util.tree_map(lambda x: x.reshape(shape + x.shape[1:]), out)
+
+
+# --------------------------------------------------------------------------- Monte Carlo
+
+
+@dataclasses.dataclass(frozen=True)
+class QuantityStatistics:
+    """Sample statistics of one output over the valid Monte Carlo samples (units of the output).
+
+    `std` is the sample standard deviation (ddof = 1); `quantiles` maps the probability
+    (e.g. 0.05) to numpy's linear-interpolation quantile.
+    """
+
+    mean: float
+    std: float
+    minimum: float
+    maximum: float
+    quantiles: dict[float, float]
+
+    def to_dict(self) -> dict:
+        return dict(mean=self.mean, std=self.std, minimum=self.minimum, maximum=self.maximum,
+                    quantiles={f"{p:g}": v for p, v in self.quantiles.items()})
+
+
+@dataclasses.dataclass(frozen=True)
+class MonteCarloSummary:
+    """Summary of a Monte Carlo propagation (see `monte_carlo`).
+
+    Attributes:
+        samples: number of draws.
+        valid_count, invalid_count: draws with status == 0 / != 0; invalid_fraction = invalid/samples.
+        status_counts: {flag sentence: number of draws carrying that flag}.
+        drawbar_pull, sinkage, torque: `QuantityStatistics` over the valid draws.
+        probability_negative_drawbar_pull: P(DP < 0) among valid draws, with its binomial
+            standard error `probability_negative_stderr` = sqrt(p (1 - p) / valid_count).
+        nominal: outputs at the unperturbed parameters {quantity: value}.
+        fields, cov: the perturbed fields and their coefficients of variation.
+        draws: {field: array (samples,)} the perturbed values (SI units).
+        outputs: {quantity: array (samples,)} model outputs (placeholders where invalid).
+        status: array (samples,) of status flags.
+        seed: the PRNG seed.
+    """
+
+    samples: int
+    valid_count: int
+    invalid_count: int
+    invalid_fraction: float
+    status_counts: dict[str, int]
+    drawbar_pull: QuantityStatistics
+    sinkage: QuantityStatistics
+    torque: QuantityStatistics
+    probability_negative_drawbar_pull: float
+    probability_negative_stderr: float
+    nominal: dict[str, float]
+    fields: tuple[str, ...]
+    cov: dict[str, float]
+    seed: int
+    draws: dict[str, np.ndarray] = dataclasses.field(repr=False)
+    outputs: dict[str, np.ndarray] = dataclasses.field(repr=False)
+    status: np.ndarray = dataclasses.field(repr=False)
+
+    @property
+    def valid(self) -> np.ndarray:
+        return self.status == 0
+
+    def to_dict(self) -> dict:
+        """JSON-ready summary (no per-sample arrays)."""
+        return dict(
+            samples=self.samples, valid_count=self.valid_count, invalid_count=self.invalid_count,
+            invalid_fraction=self.invalid_fraction, status_counts=dict(self.status_counts),
+            probability_negative_drawbar_pull=self.probability_negative_drawbar_pull,
+            probability_negative_stderr=self.probability_negative_stderr,
+            drawbar_pull=self.drawbar_pull.to_dict(), sinkage=self.sinkage.to_dict(),
+            torque=self.torque.to_dict(), nominal=dict(self.nominal), fields=list(self.fields),
+            cov=dict(self.cov), seed=self.seed,
+        )
+
+
+def _cov_per_field(cov, fields: Sequence[str]) -> dict[str, float]:
+    if isinstance(cov, Mapping):
+        unknown = sorted(set(cov) - set(fields))
+        if unknown:
+            raise ValueError(f"cov given for {unknown}, which are not among the perturbed fields {tuple(fields)}")
+        missing = [f for f in fields if f not in cov]
+        if missing:
+            raise ValueError(f"cov is missing the fields {missing}")
+        values = {f: float(cov[f]) for f in fields}
+    else:
+        values = {f: float(cov) for f in fields}
+    for f, v in values.items():
+        if not (math.isfinite(v) and v >= 0):
+            raise ValueError(f"cov[{f!r}] = {v:g} must be a finite coefficient of variation >= 0")
+    return values
+
+
+def _check_fields(fields: Sequence[str]) -> tuple[str, ...]:
+    fields = tuple(fields)
+    allowed = WHEEL_FIELDS + SOIL_FIELDS
+    unknown = [f for f in fields if f not in allowed]
+    if unknown:
+        raise ValueError(f"unknown field(s) {unknown}; perturbable fields are {allowed}")
+    if len(set(fields)) != len(fields):
+        raise ValueError(f"fields {fields} contain duplicates")
+    if not fields:
+        raise ValueError("fields is empty: choose at least one field to perturb")
+    return fields
+
+
+def draw_parameters(wheel: Wheel, soil: Soil, load: float, slip: float, *, cov=0.1,
+                    samples: int = 100_000, seed: int = 0,
+                    fields: Sequence[str] = UNCERTAIN_SOIL_FIELDS) -> Float[Array, "samples 17"]:
+    """Packed parameter vectors of the Monte Carlo draws (rows ordered as `PARAMETERS`).
+
+    p_f = p0_f (1 + cov_f Z_f) for f in `fields`, Z ~ N(0, I) from
+    ``jax.random.normal(jax.random.key(seed), (samples, len(fields)))``; other entries are p0.
+    The nominal values are scalars. cov: one float or a {field: cov} mapping.
+    """
+    fields = _check_fields(fields)
+    covs = _cov_per_field(cov, fields)
+    if int(samples) < 1:
+        raise ValueError(f"samples = {samples} must be >= 1")
+    nominal = pack_parameters(wheel, soil, load, slip)
+    if nominal.ndim != 1:
+        raise ValueError("monte_carlo takes a scalar design and operating point (got array-valued fields)")
+    dtype = nominal.dtype
+    z = jax.random.normal(jax.random.key(seed), (int(samples), len(fields)), dtype)
+    index = jnp.asarray([_INDEX[f] for f in fields])
+    scale = jnp.asarray([covs[f] for f in fields], dtype)
+    perturbed = nominal[index] * (1.0 + scale * z)
+    return jnp.broadcast_to(nominal, (int(samples), nominal.shape[0])).at[:, index].set(perturbed)
+
+
+def _outputs_batched(vectors, rigid, sinkage_model, nodes):
+    return jax.vmap(lambda v: model_outputs(v, rigid, sinkage_model, nodes))(vectors)
+
+
+_outputs_jit = jax.jit(_outputs_batched, static_argnums=(1, 2, 3))
+
+
+def _evaluate_in_chunks(vectors, rigid, sinkage_model, nodes, chunk_size):
+    """Model outputs for (samples, 17) vectors, in fixed-size chunks (last one padded with row 0).
+
+    One compiled function serves every chunk; peak memory is set by `chunk_size`.
+    """
+    total = vectors.shape[0]
+    size = min(int(chunk_size), total)
+    values, statuses = [], []
+    for start in range(0, total, size):
+        block = vectors[start:start + size]
+        count = block.shape[0]
+        if count < size:
+            block = jnp.concatenate([block, jnp.broadcast_to(block[:1], (size - count, block.shape[1]))])
+        y, status = _outputs_jit(block, rigid, sinkage_model, nodes)
+        values.append(np.asarray(y)[:count])
+        statuses.append(np.asarray(status)[:count])
+    return np.concatenate(values), np.concatenate(statuses)
+
+
+def _statistics(x: np.ndarray, quantiles: Sequence[float]) -> QuantityStatistics:
+    if x.size == 0:
+        return QuantityStatistics(mean=math.nan, std=math.nan, minimum=math.nan, maximum=math.nan,
+                                  quantiles={float(p): math.nan for p in quantiles})
+    std = float(np.std(x, ddof=1)) if x.size > 1 else 0.0
+    q = np.quantile(x, quantiles)
+    return QuantityStatistics(mean=float(np.mean(x)), std=std, minimum=float(np.min(x)),
+                              maximum=float(np.max(x)),
+                              quantiles={float(p): float(v) for p, v in zip(quantiles, q)})
+
+
+def monte_carlo(wheel: Wheel, soil: Soil, load: float, slip: float, cov=0.1, samples: int = 100_000,
+                seed: int = 0, fields: Sequence[str] = UNCERTAIN_SOIL_FIELDS, *,
+                sinkage_model: str = "lyasko", nodes: int = DEFAULT_NODES,
+                quantiles: Sequence[float] = (0.05, 0.5, 0.95),
+                chunk_size: int = 16_384) -> MonteCarloSummary:
+    """Monte Carlo propagation of independent normal parameter uncertainty through the model.
+
+    Each field f in `fields` (default: soil n, kc, kphi, c, phi, K, density) is drawn as
+    p_f = p0_f (1 + cov_f Z_f), Z_f ~ N(0, 1) independent (`draw_parameters`), so its
+    standard deviation is cov_f |p0_f|. All draws go through one jitted, vmapped model
+    call, applied chunk by chunk (`chunk_size` draws at a time; memory grows linearly
+    with it, roughly tens of kB per draw in float64).
+
+    Draws outside the model's valid domain (phi outside (0, 90) deg, n <= 0, K <= 0, ...)
+    or that the model cannot represent (soil above the axle, ...) have status != 0: they
+    are not clipped, they are excluded from every statistic and counted in
+    `invalid_count` / `status_counts`.
+
+    Args:
+        wheel, soil, load (N), slip (-): the nominal design and operating point (scalars).
+        cov: coefficient of variation, one float for all fields or {field: cov}.
+        samples: number of draws. seed: PRNG seed (`jax.random.key`).
+        fields: names of `Wheel`/`Soil` float fields to perturb.
+        sinkage_model, nodes: as in `traction`.
+        quantiles: probabilities of the reported quantiles.
+        chunk_size: draws per vmapped call.
+
+    Returns:
+        A `MonteCarloSummary` (statistics of drawbar pull, sinkage and torque, P(DP < 0),
+        invalid counts, and the per-draw arrays).
+    """
+    if sinkage_model not in SINKAGE_MODELS:
+        raise ValueError(f"sinkage_model = {sinkage_model!r} is not one of {SINKAGE_MODELS}")
+    if int(chunk_size) < 1:
+        raise ValueError(f"chunk_size = {chunk_size} must be >= 1")
+    for p in quantiles:
+        if not 0.0 <= float(p) <= 1.0:
+            raise ValueError(f"quantile probability {p} is outside [0, 1]")
+    fields = _check_fields(fields)
+    covs = _cov_per_field(cov, fields)
+    vectors = draw_parameters(wheel, soil, load, slip, cov=covs, samples=samples, seed=seed, fields=fields)
+    values, status = _evaluate_in_chunks(vectors, wheel.rigid, sinkage_model, nodes, chunk_size)
+    nominal_y, _ = _outputs_jit(pack_parameters(wheel, soil, load, slip)[None, :], wheel.rigid,
+                                sinkage_model, nodes)
+    valid = status == 0
+    n_valid = int(np.count_nonzero(valid))
+    outputs = {q: values[:, k] for k, q in enumerate(QUANTITIES)}
+    stats = {q: _statistics(outputs[q][valid], quantiles) for q in QUANTITIES}
+    dp = outputs["drawbar_pull"][valid]
+    p_neg = float(np.mean(dp < 0)) if n_valid else math.nan
+    p_err = math.sqrt(p_neg * (1 - p_neg) / n_valid) if n_valid else math.nan
+    counts = {text: int(np.count_nonzero(status & flag)) for flag, text in st.MESSAGES.items()}
+    vectors_np = np.asarray(vectors)
+    return MonteCarloSummary(
+        samples=int(samples),
+        valid_count=n_valid,
+        invalid_count=int(samples) - n_valid,
+        invalid_fraction=(int(samples) - n_valid) / int(samples),
+        status_counts={k: v for k, v in counts.items() if v},
+        drawbar_pull=stats["drawbar_pull"],
+        sinkage=stats["sinkage"],
+        torque=stats["torque"],
+        probability_negative_drawbar_pull=p_neg,
+        probability_negative_stderr=p_err,
+        nominal={q: float(nominal_y[0, k]) for k, q in enumerate(QUANTITIES)},
+        fields=fields,
+        cov=covs,
+        seed=int(seed),
+        draws={f: vectors_np[:, _INDEX[f]] for f in fields},
+        outputs=outputs,
+        status=status,
+    )
