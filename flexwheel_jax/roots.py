@@ -92,7 +92,7 @@ def increasing_root(
         x, _, _, steps, done = jax.lax.while_loop(cond, body, state)
         x = jnp.where(bracketed, x, upper)
         # Auxiliary outputs travel as floats: custom_root's JVP rule gives aux a float tangent.
-        aux = jnp.stack([bracketed, done & bracketed, steps]).astype(dtype)
+        aux = jnp.stack([bracketed.astype(dtype), (done & bracketed).astype(dtype), steps.astype(dtype)])
         return x, aux
 
     def tangent_solve(g, y):
