@@ -27,8 +27,8 @@ MESSAGES = {
         "to its axle (W1(r) < W); the wheel is too small or too soft for this load"
     ),
     SOIL_ABOVE_AXLE_STATIC: (
-        "no static equilibrium with the soil below the axle: the load is too high for this soil "
-        "and wheel (static sinkage + deformation would exceed the radius)"
+        "no static equilibrium with the soil below the axle: the soil would rise above the axle "
+        "(static sinkage + deformation > radius); the load is too high for this soil and wheel"
     ),
     SOIL_ABOVE_AXLE: (
         "the dynamic sinkage puts the soil above the axle (deformation + sinkage > radius) "

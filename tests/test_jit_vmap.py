@@ -1,0 +1,64 @@
+"""jit and vmap: same numbers as eager calls, no recompilation for new values, pytrees batch."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import flexwheel_jax as fw
+from model_fixtures import outputs_fn, reference_parameters, split
+
+
+def test_jit_equals_eager():
+    params = reference_parameters()
+    eager = fw.traction(*split(params), sinkage_model="lyasko")
+    jitted = outputs_fn(False, "lyasko")(params)
+    np.testing.assert_allclose(np.asarray(jitted),
+                               [eager.drawbar_pull, eager.torque, eager.sinkage], rtol=1e-14)
+
+
+def test_new_values_do_not_recompile():
+    @jax.jit
+    def drawbar(wheel, load, slip):
+        return fw.traction_point(wheel, fw.JLU_M1, load, slip).drawbar_pull
+
+    drawbar(fw.Wheel(diameter=1.0, width=0.3), 4000.0, 0.2)
+    before = drawbar._cache_size()
+    for d, b, load, slip in [(0.8, 0.25, 3000.0, 0.1), (1.2, 0.5, 2700.0, 0.6)]:
+        drawbar(fw.Wheel(diameter=d, width=b), load, slip)
+    assert drawbar._cache_size() == before
+
+
+def test_vmap_over_a_batched_wheel_pytree():
+    widths = jnp.linspace(0.2, 0.5, 4)
+    wheels = fw.Wheel(diameter=jnp.full(4, 1.0), width=widths)
+    axes = fw.Wheel(diameter=0, width=0, lam=None, k1=None, k2=None, lug_height=None, rebound=None)
+    batched = jax.vmap(lambda w: fw.traction_point(w, fw.JLU_M1, 4000.0, 0.2), in_axes=(axes,))(wheels)
+    for index, width in enumerate(widths):
+        point = fw.traction(fw.Wheel(diameter=1.0, width=float(width)), fw.JLU_M1, 4000.0, 0.2)
+        assert float(batched.drawbar_pull[index]) == pytest.approx(float(point.drawbar_pull), rel=1e-13)
+
+
+def test_vmap_over_soil_fields_and_slip():
+    soils = fw.JLU_M1.replace(n=jnp.array([0.8, 1.03, 1.3]))
+    slips = jnp.array([0.1, 0.2, 0.4])
+    batched = fw.traction(fw.REFERENCE_WHEEL, soils, 4000.0, slips)
+    assert batched.drawbar_pull.shape == (3,)
+    for index in range(3):
+        point = fw.traction(fw.REFERENCE_WHEEL, fw.JLU_M1.replace(n=float(soils.n[index])), 4000.0,
+                            float(slips[index]))
+        assert float(batched.torque[index]) == pytest.approx(float(point.torque), rel=1e-13)
+
+
+def test_array_inputs_broadcast():
+    result = fw.traction(fw.REFERENCE_WHEEL, fw.JLU_M1, jnp.array([[3000.0], [4000.0]]), jnp.array([0.1, 0.2, 0.3]))
+    assert result.drawbar_pull.shape == (2, 3)
+    assert result.status.shape == (2, 3)
+
+
+def test_results_are_pytrees():
+    result = fw.traction(fw.REFERENCE_WHEEL, fw.JLU_M1, 4000.0, 0.2)
+    leaves = jax.tree_util.tree_leaves(result)
+    assert len(leaves) == 13
+    static = fw.static_sinkage(fw.REFERENCE_WHEEL, fw.JLU_M1, 4000.0)
+    assert jax.tree_util.tree_leaves(static)

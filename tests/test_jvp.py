@@ -1,0 +1,35 @@
+"""Forward mode (jvp / jacfwd) agrees with reverse mode, also under jit and vmap."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from model_fixtures import jacobian_fn, outputs_fn, reference_parameters
+
+
+def test_jacfwd_equals_jacrev_flexible_lyasko():
+    params = reference_parameters(load=3000.0, slip=0.25)
+    fn = outputs_fn(False, "lyasko")
+    forward = jax.jit(jax.jacfwd(fn))(params)
+    reverse = jacobian_fn(False, "lyasko")(params)
+    for name in params:
+        np.testing.assert_allclose(np.asarray(forward[name]), np.asarray(reverse[name]), rtol=1e-10,
+                                   atol=1e-12 * np.max(np.abs(np.asarray(reverse[name]))), err_msg=name)
+
+
+def test_jvp_under_vmap_equilibrium():
+    params = reference_parameters()
+    fn = outputs_fn(False, "equilibrium")
+    slips = jnp.linspace(0.05, 0.9, 4)
+
+    def directional(slip):
+        point = {**params, "slip": slip}
+        tangent = {k: jnp.zeros_like(v) for k, v in point.items()}
+        tangent["diameter"] = jnp.asarray(1.0)
+        return jax.jvp(fn, (point,), (tangent,))[1]
+
+    batched = jax.jit(jax.vmap(directional))(slips)
+    reverse = jacobian_fn(False, "equilibrium")
+    for index, slip in enumerate(slips):
+        expected = reverse({**params, "slip": slip})["diameter"]
+        np.testing.assert_allclose(np.asarray(batched[index]), np.asarray(expected), rtol=1e-10)
