@@ -104,3 +104,20 @@ def test_float32_runs_in_the_box_and_stays_finite():
     for name, grad in jacobian32.items():
         assert grad.dtype == jnp.float32 and np.all(np.isfinite(np.asarray(grad))), name
     assert not np.any(np.asarray(status32) & fw.status.NOT_CONVERGED)
+
+
+def test_float32_accuracy_matches_documented_bound():
+    """docs/model.md: in float32, forces within 1e-4 of the load, sinkage within 1e-3 relative."""
+    params64 = box_sample(np.random.default_rng(21), 128)
+    params32 = {k: v.astype(jnp.float32) for k, v in params64.items()}
+    fn = batched_outputs_fn(False, "lyasko")
+    values64, _, status64 = fn(params64)
+    values32, _, status32 = fn(params32)
+    valid = (np.asarray(status64) == 0) & (np.asarray(status32) == 0)
+    assert valid.sum() > 50
+    load = np.asarray(params64["load"])[valid]
+    radius = 0.5 * np.asarray(params64["diameter"])[valid]
+    v64, v32 = np.asarray(values64)[valid], np.asarray(values32, dtype=float)[valid]
+    assert np.max(np.abs(v32[:, 0] - v64[:, 0]) / load) < 1e-4
+    assert np.max(np.abs(v32[:, 1] - v64[:, 1]) / (load * radius)) < 1e-4
+    assert np.max(np.abs(v32[:, 2] - v64[:, 2]) / v64[:, 2]) < 1e-3
