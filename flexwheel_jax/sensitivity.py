@@ -9,11 +9,12 @@ differentiation through the sinkage iterations), and
     elasticity          E_yp = (p / y) dy/dp       (-)     "% change of y per % change of p"
     scaled derivative   S_yp = p dy/dp             (units of y)
 
-S is well defined where y crosses zero (drawbar pull at low slip); E is +-inf there.
+S stays finite where y crosses zero (drawbar pull at low slip), where E diverges (E is
++-inf only where y == 0 exactly).
 
 `monte_carlo` draws independent normal perturbations p_f = p0_f (1 + cov_f Z_f), Z_f ~ N(0, 1),
 of chosen fields (by default the soil's n, kc, kphi, c, phi, K, density), evaluates the
-model for all samples in one vmapped, jitted call (in fixed-size chunks to bound memory)
+model for all samples with one vmapped, jitted function (in fixed-size chunks to bound memory)
 and summarises the drawbar-pull distribution. Draws the model flags invalid (status != 0,
 e.g. phi >= 90 deg or n <= 0, or a sinkage above the axle) are excluded from the
 statistics and counted; nothing is clipped.
@@ -54,6 +55,10 @@ __all__ = [
     "unpack_parameters",
     "model_outputs",
     "elasticities",
+    "outputs_rows",
+    "OUTPUT_BATCH",
+    "sensitivity_rows",
+    "JACOBIAN_BLOCK",
     "draw_parameters",
     "monte_carlo",
 ]
@@ -80,12 +85,14 @@ _INDEX = {name: i for i, name in enumerate(PARAMETERS)}
 
 
 def _float_dtype(*trees):
-    """The floating dtype the model will compute in for these inputs (JAX's default float
-    unless a leaf carries a wider explicit float dtype)."""
-    dtype = jnp.result_type(float)
+    """The floating dtype to compute in: JAX's default float (float64 with x64 enabled,
+    else float32), or the widest float dtype of a JAX-array leaf if that is wider.
+    Python floats and NumPy arrays follow the default, as `jnp.asarray` would."""
+    dtype = jnp.dtype(jnp.result_type(float))
     for leaf in jax.tree_util.tree_leaves(trees):
-        if hasattr(leaf, "dtype") and jnp.issubdtype(leaf.dtype, jnp.floating):
-            dtype = jnp.promote_types(dtype, leaf.dtype)
+        if isinstance(leaf, jax.Array) and jnp.issubdtype(leaf.dtype, jnp.floating):
+            if jnp.dtype(leaf.dtype).itemsize > dtype.itemsize:
+                dtype = jnp.dtype(leaf.dtype)
     return dtype
 
 
@@ -169,10 +176,14 @@ class Sensitivity:
 
 
 def _sensitivity_point(vector, rigid, sinkage_model, nodes) -> Sensitivity:
-    value, status = model_outputs(vector, rigid, sinkage_model, nodes)
     # One forward-mode Jacobian: 17 tangents pushed through the model (and through the
-    # implicit-function derivatives of the sinkage roots) in one pass.
-    jac = jax.jacfwd(lambda v: model_outputs(v, rigid, sinkage_model, nodes)[0])(vector)
+    # implicit-function derivatives of the sinkage roots) in one pass. The outputs and the
+    # status ride along as auxiliary data of the same pass (no second forward model).
+    def outputs(v):
+        y, status = model_outputs(v, rigid, sinkage_model, nodes)
+        return y, (y, status)
+
+    jac, (value, status) = jax.jacfwd(outputs, has_aux=True)(vector)
     scaled = jac * vector[None, :]
     nonzero = value != 0
     safe = jnp.where(nonzero, value, jnp.ones_like(value))
@@ -185,6 +196,36 @@ def _sensitivity_point(vector, rigid, sinkage_model, nodes) -> Sensitivity:
 _sensitivity_batched = jax.jit(jax.vmap(_sensitivity_point, in_axes=(0, None, None, None)),
                                static_argnums=(1, 2, 3))
 
+#: Lanes per compiled call of the batched Jacobian. Every batch is padded to a multiple of
+#: this, so single points, slip curves and calibration data sets share one compilation.
+JACOBIAN_BLOCK = 64
+
+
+def _in_blocks(fn, vectors, block):
+    """Apply a batched fn to (N, P) vectors in fixed (block, P) pieces (last one padded with row 0).
+
+    One compilation serves every piece; works with concrete and traced vectors alike.
+    """
+    total = vectors.shape[0]
+    pieces = []
+    for start in range(0, total, block):
+        piece = vectors[start:start + block]
+        count = piece.shape[0]
+        if count < block:
+            pad = jnp.broadcast_to(piece[:1], (block - count, piece.shape[1]))
+            piece = jnp.concatenate([piece, pad])
+        out = fn(piece)
+        pieces.append(jax.tree_util.tree_map(lambda x, c=count: x[:c], out))
+    if len(pieces) == 1:
+        return pieces[0]
+    return jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs), *pieces)
+
+
+def sensitivity_rows(vectors: Float[Array, "N 17"], rigid: bool = False, sinkage_model: str = "lyasko",
+                     nodes: int = DEFAULT_NODES) -> Sensitivity:
+    """`Sensitivity` for N packed parameter vectors (rows ordered as `PARAMETERS`), shape (N, ...)."""
+    return _in_blocks(lambda v: _sensitivity_batched(v, rigid, sinkage_model, nodes), vectors, JACOBIAN_BLOCK)
+
 
 def elasticities(wheel: Wheel, soil: Soil, load: ArrayLike, slip: ArrayLike, *,
                  sinkage_model: str = "lyasko", nodes: int = DEFAULT_NODES) -> Sensitivity:
@@ -192,8 +233,9 @@ def elasticities(wheel: Wheel, soil: Soil, load: ArrayLike, slip: ArrayLike, *,
 
     Parameters p: every float field of `Wheel` (diameter, width, lam, k1, k2, lug_height,
     rebound), of `Soil` (n, kc, kphi, c, phi, K, density, gravity), the load W (N) and the
-    slip i (-). All derivatives come from one `jax.jacfwd` of the packed model; the call
-    is jitted and vmapped over the broadcast batch of its inputs (e.g. an array of slips).
+    slip i (-). All derivatives come from one `jax.jacfwd` of the packed model, jitted and
+    vmapped over the broadcast batch of the inputs (e.g. an array of slips); the batch is
+    evaluated in blocks of `JACOBIAN_BLOCK` lanes.
 
     Args:
         wheel, soil: the design and soil (fields may be arrays; they broadcast).
@@ -202,16 +244,16 @@ def elasticities(wheel: Wheel, soil: Soil, load: ArrayLike, slip: ArrayLike, *,
 
     Returns:
         A `Sensitivity` with batch shape = broadcast shape of the inputs. Invalid points
-        are not raised: check `.status` / `.valid` (their derivatives are zero placeholders).
+        are not raised: check `.status` / `.valid` (their derivatives are placeholders,
+        zero with respect to the out-of-range inputs).
 
-    Under `jit`/`vmap` this function is traceable as well (pass scalar inputs).
+    Traceable: it can itself be called under `jit`/`vmap`/`grad`.
     """
     if sinkage_model not in SINKAGE_MODELS:
         raise ValueError(f"sinkage_model = {sinkage_model!r} is not one of {SINKAGE_MODELS}")
     vectors = pack_parameters(wheel, soil, load, slip)
     shape = vectors.shape[:-1]
-    flat = vectors.reshape((-1, len(PARAMETERS)))
-    out = _sensitivity_batched(flat, wheel.rigid, sinkage_model, nodes)
+    out = sensitivity_rows(vectors.reshape((-1, len(PARAMETERS))), wheel.rigid, sinkage_model, nodes)
     return jax.tree_util.tree_map(lambda x: x.reshape(shape + x.shape[1:]), out)
 
 
@@ -345,33 +387,46 @@ def draw_parameters(wheel: Wheel, soil: Soil, load: float, slip: float, *, cov=0
     return jnp.broadcast_to(nominal, (int(samples), nominal.shape[0])).at[:, index].set(perturbed)
 
 
-def _outputs_batched(vectors, rigid, sinkage_model, nodes):
-    return jax.vmap(lambda v: model_outputs(v, rigid, sinkage_model, nodes))(vectors)
+_outputs_batched = jax.jit(jax.vmap(model_outputs, in_axes=(0, None, None, None)), static_argnums=(1, 2, 3))
+
+#: Lanes per compiled call of the batched forward model (measured on 2 CPU cores: small
+#: batches are fastest, because all lanes of a vmapped root iteration run until the
+#: slowest lane has converged; 64 is as fast as any size tried from 32 to 16384).
+OUTPUT_BATCH = 64
 
 
-_outputs_jit = jax.jit(_outputs_batched, static_argnums=(1, 2, 3))
+def outputs_rows(vectors: Float[Array, "N 17"], rigid: bool = False, sinkage_model: str = "lyasko",
+                 nodes: int = DEFAULT_NODES, batch_size: int = OUTPUT_BATCH,
+                 progress: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """Model outputs (N, 3) in `QUANTITIES` order and status (N,) for N packed parameter vectors.
 
-
-def _evaluate_in_chunks(vectors, rigid, sinkage_model, nodes, chunk_size):
-    """Model outputs for (samples, 17) vectors, in fixed-size chunks (last one padded with row 0).
-
-    One compiled function serves every chunk; peak memory is set by `chunk_size`.
+    The rows go through one jitted, vmapped model function in fixed batches of `batch_size`
+    lanes (the last batch padded with copies of its first row), so one compilation serves
+    every N and memory is bounded by the batch (a few kB per lane), not by N.
+    `progress` shows a tqdm bar.
     """
+    vectors = jnp.asarray(vectors)
     total = vectors.shape[0]
-    size = min(int(chunk_size), total)
-    values, statuses = [], []
-    for start in range(0, total, size):
-        block = vectors[start:start + size]
-        count = block.shape[0]
-        if count < size:
-            block = jnp.concatenate([block, jnp.broadcast_to(block[:1], (size - count, block.shape[1]))])
-        y, status = _outputs_jit(block, rigid, sinkage_model, nodes)
-        values.append(np.asarray(y)[:count])
-        statuses.append(np.asarray(status)[:count])
-    return np.concatenate(values), np.concatenate(statuses)
+    if total == 0:
+        raise ValueError("no parameter vectors to evaluate")
+    batch_size = int(batch_size)
+    if batch_size < 1:
+        raise ValueError(f"batch_size = {batch_size} must be >= 1")
+    fn = lambda v: _outputs_batched(v, rigid, sinkage_model, nodes)
+    if progress:
+        from tqdm.auto import tqdm
+        ys, statuses = [], []
+        for start in tqdm(range(0, total, batch_size), unit="batch", desc="model evaluations"):
+            y, status = _in_blocks(fn, vectors[start:start + batch_size], batch_size)
+            ys.append(np.asarray(y))
+            statuses.append(np.asarray(status))
+        return np.concatenate(ys), np.concatenate(statuses)
+    y, status = _in_blocks(fn, vectors, batch_size)
+    return np.asarray(y), np.asarray(status)
 
 
 def _statistics(x: np.ndarray, quantiles: Sequence[float]) -> QuantityStatistics:
+    x = np.asarray(x, np.float64)
     if x.size == 0:
         return QuantityStatistics(mean=math.nan, std=math.nan, minimum=math.nan, maximum=math.nan,
                                   quantiles={float(p): math.nan for p in quantiles})
@@ -386,14 +441,14 @@ def monte_carlo(wheel: Wheel, soil: Soil, load: float, slip: float, cov=0.1, sam
                 seed: int = 0, fields: Sequence[str] = UNCERTAIN_SOIL_FIELDS, *,
                 sinkage_model: str = "lyasko", nodes: int = DEFAULT_NODES,
                 quantiles: Sequence[float] = (0.05, 0.5, 0.95),
-                chunk_size: int = 16_384) -> MonteCarloSummary:
+                chunk_size: int = OUTPUT_BATCH, progress: bool = False) -> MonteCarloSummary:
     """Monte Carlo propagation of independent normal parameter uncertainty through the model.
 
     Each field f in `fields` (default: soil n, kc, kphi, c, phi, K, density) is drawn as
     p_f = p0_f (1 + cov_f Z_f), Z_f ~ N(0, 1) independent (`draw_parameters`), so its
     standard deviation is cov_f |p0_f|. All draws go through one jitted, vmapped model
-    call, applied chunk by chunk (`chunk_size` draws at a time; memory grows linearly
-    with it, roughly tens of kB per draw in float64).
+    function (`outputs_rows`), applied to fixed chunks of `chunk_size` draws, so memory is
+    bounded by the chunk (a few kB per draw in float64), not by `samples`.
 
     Draws outside the model's valid domain (phi outside (0, 90) deg, n <= 0, K <= 0, ...)
     or that the model cannot represent (soil above the axle, ...) have status != 0: they
@@ -407,7 +462,7 @@ def monte_carlo(wheel: Wheel, soil: Soil, load: float, slip: float, cov=0.1, sam
         fields: names of `Wheel`/`Soil` float fields to perturb.
         sinkage_model, nodes: as in `traction`.
         quantiles: probabilities of the reported quantiles.
-        chunk_size: draws per vmapped call.
+        chunk_size: draws per vmapped call. progress: show a progress bar.
 
     Returns:
         A `MonteCarloSummary` (statistics of drawbar pull, sinkage and torque, P(DP < 0),
@@ -423,9 +478,11 @@ def monte_carlo(wheel: Wheel, soil: Soil, load: float, slip: float, cov=0.1, sam
     fields = _check_fields(fields)
     covs = _cov_per_field(cov, fields)
     vectors = draw_parameters(wheel, soil, load, slip, cov=covs, samples=samples, seed=seed, fields=fields)
-    values, status = _evaluate_in_chunks(vectors, wheel.rigid, sinkage_model, nodes, chunk_size)
-    nominal_y, _ = _outputs_jit(pack_parameters(wheel, soil, load, slip)[None, :], wheel.rigid,
-                                sinkage_model, nodes)
+    # The nominal point rides along as row 0 of the same batched call (no extra compilation).
+    nominal = pack_parameters(wheel, soil, load, slip)
+    values, status = outputs_rows(jnp.concatenate([nominal[None, :], vectors]), wheel.rigid,
+                                  sinkage_model, nodes, chunk_size, progress=progress)
+    nominal_y, values, status = values[:1], values[1:], status[1:]
     valid = status == 0
     n_valid = int(np.count_nonzero(valid))
     outputs = {q: values[:, k] for k, q in enumerate(QUANTITIES)}
