@@ -1,0 +1,39 @@
+"""flexwheel_jax.design: size a wheel (diameter, width, lam) for a load under limits.
+
+    import flexwheel_jax.design as fwd
+    problem = fwd.load_problem("optimize/problems/pressurized_rover.toml")
+    result = fwd.optimize(problem, fwd.Options(starts=8), progress=True)
+    print(result.table()); result.to_json("out.json")
+
+Modules: `problem` (problem dataclass, TOML schema), `mass` (wheel mass model),
+`evaluate` (objective and limits from `fw.traction_point`, batched grids), `optimizer`
+(augmented Lagrangian over optax L-BFGS, multi-start), `report` (result, JSON, table).
+Float64 is recommended: enable it with ``jax.config.update("jax_enable_x64", True)``.
+"""
+
+from .mass import DEFAULT_MASS_MODEL, MassModel, wheel_mass
+from .optimizer import Options, evaluate_designs, optimize, start_points, warm_up
+from .problem import (LIMIT_UNITS, LIMITS, OBJECTIVE_UNITS, OBJECTIVES, VARIABLES, Problem, ProblemError,
+                      load_problem, problem_from_dict)
+from .report import DesignResult
+
+__all__ = [
+    "DEFAULT_MASS_MODEL",
+    "DesignResult",
+    "LIMITS",
+    "LIMIT_UNITS",
+    "MassModel",
+    "OBJECTIVES",
+    "OBJECTIVE_UNITS",
+    "Options",
+    "Problem",
+    "ProblemError",
+    "VARIABLES",
+    "evaluate_designs",
+    "load_problem",
+    "optimize",
+    "problem_from_dict",
+    "start_points",
+    "warm_up",
+    "wheel_mass",
+]

@@ -1,0 +1,720 @@
+"""Constrained wheel design: augmented Lagrangian over an optax L-BFGS inner solver, multi-start.
+
+Problem (scaled, see `evaluate`): minimise f(z) = -objective/S over z in [0, 1]^3 subject to
+g_j(z) = c_j/L_j - 1 <= 0 (wheel mass, sinkage and torque at each design slip, deformation).
+
+Bounds: smooth reparametrisation z = sin^2(v), v unconstrained. It maps R onto [0, 1], so
+every iterate is inside the bounds, and a bound-active optimum is an ordinary smooth
+minimum in v (f ~ f* + |df/dz| (v - v*)^2), which quasi-Newton steps reach quickly.
+sin^2 also has a spurious stationary point on each bound (dz/dv = 0 there): a free
+variable found on a bound while dPhi/dz points into the box is moved 1e-3 (scaled)
+inside and the inner iteration restarts, so a variable that touched a bound while the
+multipliers were still small can leave it again.
+
+Limits: Powell–Hestenes–Rockafellar augmented Lagrangian. For multipliers mu >= 0 and a
+penalty rho > 0 the inner problem is
+
+    min_v  Phi(v) = f(z) + 1/(2 rho) sum_j [max(0, mu_j + rho g_j(z))^2 - mu_j^2],
+
+solved by L-BFGS (`optax.scale_by_lbfgs` directions, Armijo backtracking with safeguarded
+quadratic interpolation, memory reset when a pair has no positive curvature; exactly one model
+evaluation per loop step, with the Jacobian of f and g from forward-mode differentiation
+through `fw.traction_point`, i.e. implicitly through the sinkage solves). After each inner
+solve mu_j <- max(0, mu_j + rho g_j); rho grows tenfold when the largest violation did
+not shrink by 4. Inner solves are inexact at first (gradient tolerance 1e-4, tightened
+tenfold per outer iteration down to `gradient_tolerance`). Invalid designs (model status != 0) get Phi = 1e3 + |z - 1/2|^2, so a
+line search never accepts them and no NaN enters the iteration.
+
+Stopping (KKT, in the scaled problem, stated tolerances `Options`):
+    stationarity    || z - clip(z - grad_z L, 0, 1) ||_inf <= kkt_tolerance  (1e-6)
+                    L = f + sum_j mu_j g_j; projected gradient, so bound reactions are allowed
+    feasibility     max_j max(0, g_j) <= feasibility_tolerance               (1e-7, relative)
+    complementarity max_j |mu_j g_j| <= kkt_tolerance,  mu_j >= 0 by construction.
+
+Several starts (a Halton set over the box, the first at its centre) run at once under
+`jax.vmap`; the best feasible end point is returned. A phase-1 solve (minimise
+1/2 sum_j max(0, g_j)^2) runs first: if no start reaches a feasible design the problem is
+infeasible, and the same solve over every subset of the limits names the limits that
+cannot be met together and the least-violating design.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import math
+import time
+import warnings
+from typing import Any, Callable, Optional
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from ..quadrature import DEFAULT_NODES
+from .evaluate import ModelConfig, functions_and_jacobian, limit_rows, placeholders, prepare
+from .problem import LIMIT_UNITS, LIMITS, OBJECTIVE_UNITS, Problem
+from .report import DesignResult, bound_multipliers, limit_multipliers, multiplier_sentences
+
+__all__ = ["Options", "evaluate_designs", "optimize", "start_points", "warm_up"]
+
+_INVALID_MERIT = 1.0e3
+_KICK_Z = 1e-3          # distance (scaled) a variable stuck on a bound is moved inside
+_KICK_GRADIENT = 1e-9   # |dPhi/dz| above which a bound-stuck variable is moved
+_MAX_KICKS = 6
+
+
+@dataclasses.dataclass(frozen=True)
+class Options:
+    """Optimiser settings (tolerances refer to the scaled problem of the module docstring).
+
+    Attributes:
+        starts: number of starting points solved at once with `vmap`.
+        kkt_tolerance: stationarity and complementarity tolerance (scaled objective units).
+        feasibility_tolerance: largest relative limit excess accepted at convergence.
+        report_feasibility_tolerance: relative excess up to which a design counts as feasible.
+        max_outer: augmented-Lagrangian (multiplier) iterations.
+        max_inner: L-BFGS iterations per inner solve.
+        gradient_tolerance: inner stop on max |dPhi/dv|.
+        penalty_initial, penalty_growth, penalty_max: rho schedule.
+        memory_size: L-BFGS memory.
+        active_tolerance: a limit is reported active when its relative slack is below this.
+        nodes: quadrature nodes per contact arc passed to `traction_point`.
+        seed: offset into the Halton sequence of start points.
+    """
+
+    starts: int = 8
+    kkt_tolerance: float = 1e-6
+    feasibility_tolerance: float = 1e-7
+    report_feasibility_tolerance: float = 1e-6
+    max_outer: int = 40
+    max_inner: int = 200
+    gradient_tolerance: float = 1e-10
+    inner_tolerance_initial: float = 1e-4
+    penalty_initial: float = 10.0
+    penalty_growth: float = 10.0
+    penalty_max: float = 1e8
+    memory_size: int = 10
+    active_tolerance: float = 1e-5
+    nodes: int = DEFAULT_NODES
+    seed: int = 0
+
+    def replace(self, **changes) -> "Options":
+        return dataclasses.replace(self, **changes)
+
+
+# ----------------------------------------------------------------------------- start points
+
+def _halton(index: int, base: int) -> float:
+    result, fraction = 0.0, 1.0
+    while index > 0:
+        fraction /= base
+        result += fraction * (index % base)
+        index //= base
+    return result
+
+
+def start_points(problem: Problem, count: int, seed: int = 0) -> np.ndarray:
+    """Scaled start points z in [0.05, 0.95]^3: the box centre, then a Halton sequence (bases 2, 3, 5)."""
+    points = [np.full(3, 0.5)]
+    k = 1 + seed
+    while len(points) < count:
+        points.append(np.array([0.05 + 0.9 * _halton(k, b) for b in (2, 3, 5)]))
+        k += 1
+    z = np.array(points[:count])
+    fixed = np.asarray(problem.lower) == np.asarray(problem.upper)
+    z[:, fixed] = 0.0
+    return z
+
+
+# ----------------------------------------------------------------------------- compiled inner solve
+
+_KERNELS: dict[Any, Callable] = {}
+
+
+def _kernel(config: ModelConfig, memory_size: int, path_length: int) -> Callable:
+    """The jitted, vmapped inner solve for one static configuration (cached)."""
+    key = (config, memory_size, path_length)
+    if key in _KERNELS:
+        return _KERNELS[key]
+    lbfgs = optax.scale_by_lbfgs(memory_size=memory_size)
+
+    def merit(v, mu, rho, objective_weight, free, data):
+        z = jnp.sin(v) ** 2
+        F, J, q = functions_and_jacobian(z, data, config)
+        g = F[1:]
+        t = jnp.maximum(0.0, mu + rho * g)
+        phi = objective_weight * F[0] + 0.5 * jnp.sum(t * t - mu * mu) / rho
+        dz_dv = jnp.sin(2.0 * v)
+        grad_z = (objective_weight * J[0] + t @ J[1:]) * free
+        valid = q["valid"] & jnp.isfinite(phi) & jnp.all(jnp.isfinite(grad_z))
+        offset = z - 0.5
+        phi = jnp.where(valid, phi, _INVALID_MERIT + jnp.sum(offset * offset * free))
+        grad_z = jnp.where(valid, grad_z, 2.0 * offset * free)
+        return phi, grad_z * dz_dv, grad_z, F, J, q, valid
+
+    def solve(v0, mu, rho, active, objective_weight, max_iter, gradient_tolerance, data):
+        dtype = v0.dtype
+        free = (data.upper > data.lower).astype(dtype)
+        F0, J0, q0 = placeholders(data.slips.shape[0], dtype)
+        span = data.upper - data.lower
+
+        def design(v):
+            return data.lower + span * jnp.sin(v) ** 2
+
+        state = dict(
+            v=v0, phi=jnp.asarray(jnp.inf, dtype), grad=jnp.zeros_like(v0), direction=jnp.zeros_like(v0),
+            step=jnp.zeros((), dtype), lbfgs=_lbfgs_init(lbfgs, v0), it=jnp.asarray(-1, jnp.int32),
+            kicks=jnp.zeros((), jnp.int32),
+            evals=jnp.zeros((), jnp.int32), done=~active, F=F0, J=J0, q=q0,
+            valid=jnp.asarray(False), path=jnp.zeros((path_length, 3), dtype),
+            gmax=jnp.asarray(jnp.inf, dtype))
+
+        def body(s):
+            trial = s["v"] + s["step"] * s["direction"]
+            phi_t, g_t, gz_t, F_t, J_t, q_t, valid_t = merit(trial, mu, rho, objective_weight, free, data)
+            first = jnp.isinf(s["phi"])
+            slope = jnp.dot(s["grad"], s["direction"])
+            armijo = phi_t <= s["phi"] + 1e-4 * s["step"] * slope
+            accept = first | (valid_t & armijo)
+
+            # L-BFGS direction at the accepted point (fresh memory if the pair has no curvature).
+            # optax's L-BFGS mixes int32 and int64 indices: allow standard promotion inside it.
+            with jax.numpy_dtype_promotion("standard"):
+                scaled, memory = lbfgs.update(g_t, s["lbfgs"], trial)
+                scaled_fresh, memory_fresh = lbfgs.update(g_t, lbfgs.init(trial), trial)
+            ds, dy = trial - s["v"], g_t - s["grad"]
+            curvature = jnp.dot(ds, dy) > 1e-12 * jnp.linalg.norm(ds) * jnp.linalg.norm(dy)
+            keep = (~first) & curvature & (jnp.dot(scaled, g_t) > 0)
+            direction = -jnp.where(keep, scaled, scaled_fresh) * free
+            memory = jax.tree_util.tree_map(lambda a, b: jnp.where(keep, a, b), memory, memory_fresh)
+            longest = jnp.max(jnp.abs(direction))
+            direction = direction * jnp.minimum(1.0, 0.5 / jnp.where(longest > 0, longest, 1.0))
+            gmax = jnp.max(jnp.abs(g_t))
+
+            # Backtracking (safeguarded quadratic interpolation) when the step is rejected.
+            curvature_term = 2.0 * (phi_t - s["phi"] - slope * s["step"])
+            quadratic = jnp.where(curvature_term > 0,
+                                  -slope * s["step"] ** 2 / jnp.where(curvature_term > 0, curvature_term, 1.0),
+                                  0.5 * s["step"])
+            shrunk = jnp.where(valid_t, jnp.clip(quadratic, 0.1 * s["step"], 0.5 * s["step"]), 0.25 * s["step"])
+            v_scale = 1.0 + jnp.max(jnp.abs(s["v"]))
+            stalled = (~accept) & (shrunk * jnp.max(jnp.abs(s["direction"])) <= 1e-14 * v_scale)
+
+            it = jnp.where(accept, s["it"] + 1, s["it"])
+            path = jnp.where(accept, s["path"].at[jnp.clip(it, 0, path_length - 1)].set(design(trial)), s["path"])
+
+            # sin^2 has a spurious stationary point on each bound (dz/dv = 0): a free variable that
+            # sits on a bound while dPhi/dz points into the box is moved inside (z = 1e-3 from the
+            # bound) and the iteration restarts there (at most `_MAX_KICKS` times per solve).
+            z_t = jnp.sin(trial) ** 2
+            stuck_low = (z_t < 1e-6) & (gz_t < -_KICK_GRADIENT)
+            stuck_high = (z_t > 1.0 - 1e-6) & (gz_t > _KICK_GRADIENT)
+            stuck = (stuck_low | stuck_high) & (free > 0)
+            kick = accept & valid_t & jnp.any(stuck) & (s["kicks"] < _MAX_KICKS) & (max_iter > 0)
+            kicked_v = jnp.where(stuck_low, jnp.arcsin(jnp.sqrt(_KICK_Z)),
+                                 jnp.where(stuck_high, jnp.arcsin(jnp.sqrt(1.0 - _KICK_Z)), trial))
+
+            # No measurable progress: the step and the merit change are at round-off level.
+            no_progress = (~first & (jnp.abs(phi_t - s["phi"]) <= 1e-14 * (1.0 + jnp.abs(s["phi"])))
+                           & (jnp.max(jnp.abs(trial - s["v"])) <= 1e-9 * v_scale))
+            exhausted = s["evals"] + 1 >= 5 * max_iter + 20   # evaluation budget of one inner solve
+            done = ((accept & ~kick & ((gmax <= gradient_tolerance) | (it >= max_iter) | no_progress))
+                    | stalled | exhausted)
+            pick = lambda new, old: jax.tree_util.tree_map(lambda a, b: jnp.where(accept, a, b), new, old)
+            new_v = jnp.where(kick, kicked_v, jnp.where(accept, trial, s["v"]))
+            return dict(
+                v=new_v, phi=jnp.where(kick, jnp.inf, jnp.where(accept, phi_t, s["phi"])),
+                grad=jnp.where(kick, 0.0, jnp.where(accept, g_t, s["grad"])),
+                direction=jnp.where(kick, 0.0, jnp.where(accept, direction, s["direction"])),
+                step=jnp.where(kick, 0.0, jnp.where(accept, jnp.ones((), dtype), shrunk)),
+                lbfgs=pick(memory, s["lbfgs"]), kicks=s["kicks"] + kick.astype(jnp.int32),
+                it=it, evals=s["evals"] + 1, done=done, F=pick(F_t, s["F"]), J=pick(J_t, s["J"]),
+                q=pick(q_t, s["q"]), valid=jnp.where(accept, valid_t, s["valid"]), path=path,
+                gmax=jnp.where(accept, gmax, s["gmax"]))
+
+        final = jax.lax.while_loop(lambda s: ~s["done"], body, state)
+        keys = ("v", "it", "evals", "F", "J", "q", "valid", "path", "phi", "gmax")
+        return {k: final[k] for k in keys}
+
+    kernel = jax.jit(jax.vmap(solve, in_axes=(0, 0, 0, 0, None, None, None, None)))
+    _KERNELS[key] = kernel
+    return kernel
+
+
+def _lbfgs_init(lbfgs, params):
+    with jax.numpy_dtype_promotion("standard"):
+        return lbfgs.init(params)
+
+
+# ----------------------------------------------------------------------------- driver
+
+@dataclasses.dataclass
+class _Lanes:
+    """Host-side state of every start (numpy arrays, one row per lane)."""
+
+    v: np.ndarray
+    F: np.ndarray
+    J: np.ndarray
+    q: dict
+    valid: np.ndarray
+
+    def take(self, out: dict, lanes: np.ndarray) -> None:
+        """Copy the kernel's results for the given (active) lanes."""
+        self.v[lanes] = out["v"][lanes]
+        self.F[lanes] = out["F"][lanes]
+        self.J[lanes] = out["J"][lanes]
+        self.valid[lanes] = out["valid"][lanes]
+        for k in self.q:
+            self.q[k][lanes] = out["q"][k][lanes]
+
+
+def _padded(count: int) -> int:
+    size = 1
+    while size < count:
+        size *= 2
+    return max(size, 2)
+
+
+class _Runner:
+    """Calls the compiled kernel with host arrays and keeps the evaluation count."""
+
+    def __init__(self, problem: Problem, options: Options):
+        self.problem = problem
+        self.options = options
+        self.data, self.config = prepare(problem, 1.0, options.nodes)
+        self.dtype = self.data.lower.dtype
+        self.kernel = _kernel(self.config, options.memory_size, options.max_inner + 1)
+        self.rows = limit_rows(len(problem.slips))
+        self.m = len(self.rows)
+        self.lanes = _padded(options.starts)
+        self.real = np.arange(self.lanes) < options.starts
+        self.evaluations = 0
+
+    def run(self, v, mu, rho, active, objective_weight, max_iter, data=None, gradient_tolerance=None):
+        """One inner solve on every active lane (max_iter = 0: just evaluate at v)."""
+        arr = lambda a: jnp.asarray(a, self.dtype)
+        tolerance = self.options.gradient_tolerance if gradient_tolerance is None else gradient_tolerance
+        out = self.kernel(arr(v), arr(mu), arr(rho), jnp.asarray(active),
+                          arr(objective_weight), jnp.asarray(max_iter, jnp.int32),
+                          arr(tolerance), self.data if data is None else data)
+        out = jax.device_get(out)
+        self.evaluations += int(np.asarray(out["evals"]).sum())
+        return out
+
+    def phase_one(self, v, mask=None):
+        """Minimise 1/2 sum_j max(0, g_j)^2 from every start; returns the kernel output and the squared violation."""
+        data = self.data if mask is None else self.data.replace(
+            limit_mask=jnp.asarray(mask, self.dtype) * self.data.limit_mask)
+        zeros = np.zeros((self.lanes, self.m))
+        ones = np.ones(self.lanes)
+        out = self.run(v, zeros, ones, self.real, 0.0, self.options.max_inner, data)
+        g = np.asarray(out["F"])[:, 1:]
+        measure = 0.5 * np.sum(np.maximum(g, 0.0) ** 2, axis=1)
+        measure = np.where(np.asarray(out["valid"]) & self.real, measure, np.inf)
+        return out, measure, np.max(np.maximum(g, 0.0), axis=1, initial=0.0)
+
+
+def warm_up(problem: Problem, options: Optional[Options] = None) -> float:
+    """Compile the optimiser's kernel for this problem's shape (one evaluation per start); returns seconds.
+
+    Later `optimize` calls on problems of the same shape (sinkage model, number of slips,
+    mass-model kind, number of starts) reuse the compiled kernel.
+    """
+    options = options or Options()
+    started = time.perf_counter()
+    runner = _Runner(problem, options)
+    z = np.full((runner.lanes, 3), 0.5)
+    runner.run(np.arcsin(np.sqrt(z)), np.zeros((runner.lanes, runner.m)), np.ones(runner.lanes),
+               np.ones(runner.lanes, bool), 1.0, 0)
+    return time.perf_counter() - started
+
+
+def evaluate_designs(problem: Problem, designs, options: Optional[Options] = None) -> dict[str, np.ndarray]:
+    """Evaluate many designs with the optimiser's compiled kernel (no extra compilation).
+
+    Batches of `lanes` designs (the padded number of starts) go through the kernel with
+    zero iterations, i.e. one value-and-Jacobian evaluation each. Designs are clipped to
+    the bounds; fixed variables take their fixed value.
+
+    Args:
+        problem: the design problem (soil, load, slips, limits, mass model).
+        designs: array (..., 3) of (D m, B m, lam -).
+        options: only `starts` (the batch size) and `nodes` matter.
+
+    Returns:
+        numpy arrays of shape (...): objective, drawbar_pull, drawbar_pull_coefficient,
+        tractive_efficiency, wheel_mass, deformation, sinkage (max over slips), torque
+        (max over slips), valid, status, violation (largest relative limit excess, 0 if
+        none), feasible (valid and violation <= 0), and per-slip arrays (..., n_slips).
+    """
+    options = options or Options()
+    runner = _Runner(problem, options)
+    designs = np.asarray(designs, dtype=float)
+    shape = designs.shape[:-1]
+    flat = designs.reshape(-1, 3)
+    lower, upper = np.asarray(problem.lower), np.asarray(problem.upper)
+    span = np.where(upper > lower, upper - lower, 1.0)
+    z = np.clip((flat - lower) / span, 0.0, 1.0) * (upper > lower)
+    v_all = np.arcsin(np.sqrt(z))
+    lanes, count = runner.lanes, flat.shape[0]
+    zeros, ones, every = np.zeros((lanes, runner.m)), np.ones(lanes), np.ones(lanes, bool)
+    F_parts, q_parts = [], []
+    for start in range(0, count, lanes):
+        v = np.zeros((lanes, 3))
+        chunk = v_all[start:start + lanes]
+        v[: len(chunk)] = chunk
+        out = runner.run(v, zeros, ones, every, 1.0, 0)
+        F_parts.append(np.asarray(out["F"])[: len(chunk)])
+        q_parts.append({k: np.asarray(a)[: len(chunk)] for k, a in out["q"].items()})
+    F = np.concatenate(F_parts) if F_parts else np.zeros((0, 1 + runner.m))
+    q = {k: np.concatenate([p[k] for p in q_parts]) for k in (q_parts[0] if q_parts else {})}
+    valid = q["valid"] & np.isfinite(F).all(axis=1)
+    violation = np.maximum(F[:, 1:].max(axis=1, initial=-np.inf), 0.0)
+    result = dict(
+        objective=q["objective"], drawbar_pull=q["drawbar_pull"],
+        drawbar_pull_coefficient=q["drawbar_pull_coefficient"], tractive_efficiency=q["tractive_efficiency"],
+        wheel_mass=q["wheel_mass"], deformation=q["deformation"], sinkage=q["sinkage_per_slip"].max(axis=-1),
+        torque=q["torque_per_slip"].max(axis=-1), valid=valid, status=q["status"], violation=violation,
+        feasible=valid & (violation <= 0.0), sinkage_per_slip=q["sinkage_per_slip"],
+        torque_per_slip=q["torque_per_slip"], drawbar_pull_per_slip=q["drawbar_pull_per_slip"])
+    return {k: a.reshape(shape + a.shape[1:]) for k, a in result.items()}
+
+
+def optimize(problem: Problem, options: Optional[Options] = None,
+             progress: bool | Callable[[dict], None] = False) -> DesignResult:
+    """Find the design that maximises the problem's objective within its bounds and limits.
+
+    Args:
+        problem: the `Problem` (see `load_problem`).
+        options: `Options` (starts, tolerances); defaults when None.
+        progress: True for a tqdm bar on stderr, or a callable receiving a dict per iteration
+            (phase, iteration, best objective, largest violation, converged starts).
+
+    Returns:
+        A `DesignResult`: the best feasible design of all starts with its KKT residuals,
+        active limits and multipliers, or (for an infeasible problem) the limits that cannot
+        be met together and the least-violating design. Never raises for an infeasible or
+        unrepresentable problem.
+    """
+    options = options or Options()
+    if options.starts < 1:
+        raise ValueError(f"Options.starts = {options.starts} must be >= 1")
+    if jnp.result_type(float) != jnp.float64:
+        warnings.warn("flexwheel_jax.design runs in float32 (jax_enable_x64 is off): the KKT and "
+                      "feasibility tolerances are loosened to 1e-3 / 1e-4 (enable float64 for 1e-6 / 1e-7)",
+                      stacklevel=2)
+        options = options.replace(kkt_tolerance=max(options.kkt_tolerance, 1e-3),
+                                  feasibility_tolerance=max(options.feasibility_tolerance, 1e-4),
+                                  report_feasibility_tolerance=max(options.report_feasibility_tolerance, 1e-4),
+                                  gradient_tolerance=max(options.gradient_tolerance, 1e-5),
+                                  active_tolerance=max(options.active_tolerance, 1e-3))
+    started = time.perf_counter()
+    runner = _Runner(problem, options)
+    bar = _Progress(progress)
+    try:
+        return _optimize(problem, options, runner, bar, started)
+    finally:
+        bar.close()
+
+
+def _optimize(problem, options, runner, bar, started):
+    lanes, m = runner.lanes, runner.m
+    z0 = np.zeros((lanes, 3))
+    z0[: options.starts] = start_points(problem, options.starts, options.seed)
+    z0[options.starts:] = z0[0]
+    v = np.arcsin(np.sqrt(z0))
+
+    # Objective scale S from the starts (one evaluation each).
+    out = runner.run(v, np.zeros((lanes, m)), np.ones(lanes), runner.real, 1.0, 0)
+    valid0 = np.asarray(out["valid"]) & runner.real
+    if not valid0.any():
+        return _build_invalid_result(problem, out, runner, options, time.perf_counter() - started)
+    objective0 = -np.asarray(out["F"])[:, 0]
+    scale = float(np.max(np.abs(objective0[valid0])))
+    scale = scale if scale > 0 else 1.0
+    runner.data = runner.data.replace(objective_scale=jnp.asarray(scale, runner.dtype))
+    bar.update(dict(phase="start", iteration=0, objective=float(np.max(objective0[valid0])),
+                    violation=float("nan"), converged=0))
+
+    paths = [[problem_design(problem, z0[k])] for k in range(lanes)]
+
+    # Phase 1: reach the feasible set from every start (or prove that no start can).
+    if problem.limits:
+        out, measure, excess = runner.phase_one(v)
+        for k in range(lanes):
+            paths[k].extend(np.asarray(out["path"][k][1:int(out["it"][k]) + 1]))
+        bar.update(dict(phase="phase 1", iteration=0, objective=float("nan"),
+                        violation=float(np.min(excess[runner.real])), converged=0))
+        if not np.any((excess <= options.feasibility_tolerance) & np.isfinite(measure)):
+            if not np.isfinite(measure).any():
+                return _build_invalid_result(problem, out, runner, options, time.perf_counter() - started)
+            return _infeasible(problem, options, runner, out, measure, v, started)
+        v = np.asarray(out["v"])
+
+    state = _Lanes(v=v.copy(), F=np.zeros((lanes, 1 + m)), J=np.zeros((lanes, 1 + m, 3)),
+                   q={k: np.array(a) for k, a in out["q"].items()}, valid=np.zeros(lanes, bool))
+    mu = np.zeros((lanes, m))
+    rho = np.full(lanes, options.penalty_initial)
+    previous_excess = np.full(lanes, np.inf)
+    active = runner.real.copy()
+    inner_iterations = np.zeros(lanes, int)
+    kkt = dict(stationarity=np.full(lanes, np.inf), feasibility=np.full(lanes, np.inf),
+               complementarity=np.full(lanes, np.inf))
+    converged = np.zeros(lanes, bool)
+    outer = 0
+    for outer in range(1, options.max_outer + 1):
+        inner_tolerance = max(options.gradient_tolerance, options.inner_tolerance_initial * 0.1 ** (outer - 1))
+        out = runner.run(state.v, mu, rho, active & runner.real, 1.0, options.max_inner,
+                         gradient_tolerance=inner_tolerance)
+        state.take(out, active)
+        for k in np.flatnonzero(active):
+            count = int(out["it"][k]) + 1
+            paths[k].extend(np.asarray(out["path"][k][1:count]))
+            inner_iterations[k] += max(count - 1, 0)
+        g = state.F[:, 1:]
+        mu_new = np.maximum(0.0, mu + rho[:, None] * g)
+        mu = np.where(active[:, None], mu_new, mu)
+        residuals = kkt_residuals(state.v, state.F, state.J, mu, runner.data)
+        for name in kkt:
+            kkt[name] = np.where(active, residuals[name], kkt[name])
+        excess = kkt["feasibility"]
+        converged = (state.valid & (kkt["stationarity"] <= options.kkt_tolerance)
+                     & (excess <= options.feasibility_tolerance)
+                     & (kkt["complementarity"] <= options.kkt_tolerance) & runner.real)
+        slow = excess > 0.25 * previous_excess
+        rho = np.where(active & slow, np.minimum(rho * options.penalty_growth, options.penalty_max), rho)
+        previous_excess = np.where(active, excess, previous_excess)
+        active = runner.real & ~converged
+        objective = -state.F[:, 0] * scale
+        feasible = state.valid & (excess <= options.report_feasibility_tolerance) & runner.real
+        bar.update(dict(phase="augmented Lagrangian", iteration=outer,
+                        objective=float(np.max(objective[feasible])) if feasible.any() else float("nan"),
+                        violation=float(np.min(excess[runner.real])), converged=int(converged.sum())))
+        if not active.any():
+            break
+
+    return _build_result(problem, options, runner=runner, state=state, mu=mu, rho=rho, kkt=kkt,
+                        converged=converged, scale=scale, paths=paths, outer_iterations=outer,
+                        inner_iterations=inner_iterations, starts=z0, wall_time=time.perf_counter() - started)
+
+
+def problem_design(problem: Problem, z) -> np.ndarray:
+    """Physical design x = lower + (upper - lower) z (m, m, -)."""
+    lower, upper = np.asarray(problem.lower), np.asarray(problem.upper)
+    return lower + (upper - lower) * np.asarray(z)
+
+
+def kkt_residuals(v, F, J, mu, data) -> dict[str, np.ndarray]:
+    """Scaled KKT residuals per lane: projected stationarity of L = f + mu.g, feasibility, complementarity."""
+    z = np.sin(v) ** 2
+    free = np.asarray(data.upper) > np.asarray(data.lower)
+    grad = J[:, 0, :] + np.einsum("lj,ljk->lk", mu, J[:, 1:, :])
+    projected = np.abs(z - np.clip(z - grad, 0.0, 1.0)) * free
+    g = F[:, 1:]
+    excess = np.max(np.maximum(g, 0.0), axis=1, initial=0.0)
+    complementarity = np.max(np.abs(mu * g), axis=1, initial=0.0)
+    return dict(stationarity=projected.max(axis=1), feasibility=excess, complementarity=complementarity)
+
+
+def _infeasible(problem, options, runner, out, measure, v, started):
+    """Name the minimal sets of limits that cannot be met together; keep the least-violating design."""
+    enabled = [k for k, name in enumerate(LIMITS) if name in problem.limits]
+    conflicts: list[tuple[tuple[int, ...], float]] = []
+    for size in range(1, len(enabled)):
+        for subset in itertools.combinations(enabled, size):
+            if any(set(bad) <= set(subset) for bad, _ in conflicts):
+                continue  # a superset of a conflict is not minimal
+            mask = np.zeros(len(LIMITS))
+            mask[list(subset)] = 1.0
+            _, sub_measure, sub_excess = runner.phase_one(v, mask)
+            reachable = np.isfinite(sub_measure)
+            if not np.any((sub_excess <= options.feasibility_tolerance) & reachable):
+                conflicts.append((subset, float(np.min(sub_excess[reachable]))))
+    if not conflicts:  # every proper subset can be met: only all of them together cannot
+        excess = np.max(np.maximum(np.asarray(out["F"])[:, 1:], 0.0), axis=1)
+        conflicts.append((tuple(enabled), float(np.min(excess[np.isfinite(measure)]))))
+    named = [dict(limits=[LIMITS[k] for k in subset], smallest_excess=excess) for subset, excess in conflicts]
+    return _build_infeasible_result(problem, options, runner=runner, out=out, measure=measure, v0=v,
+                                   conflicts=named, wall_time=time.perf_counter() - started)
+
+
+class _Progress:
+    """tqdm bar (progress=True), a user callback, or nothing."""
+
+    def __init__(self, progress):
+        self.callback = progress if callable(progress) else None
+        self.bar = None
+        if progress is True:
+            from tqdm.auto import tqdm
+            self.bar = tqdm(desc="sizing", unit=" iteration", leave=False)
+
+    def update(self, info: dict) -> None:
+        if self.callback is not None:
+            self.callback(info)
+        if self.bar is not None:
+            best = "-" if not math.isfinite(info["objective"]) else f"{info['objective']:.6g}"
+            violation = "-" if not math.isfinite(info["violation"]) else f"{info['violation']:.1e}"
+            self.bar.set_postfix_str(f"{info['phase']}: best feasible {best}, smallest violation {violation}, "
+                                     f"converged starts {info['converged']}")
+            self.bar.update(1)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+# ----------------------------------------------------------------------------- results
+
+def _quantities(q: dict, lane: int) -> dict:
+    return {k: np.asarray(v)[lane] for k, v in q.items()}
+
+
+def _limit_table(problem: Problem, F_lane, mu_lane, rows, scale, tolerance) -> tuple[dict, list, dict]:
+    g = np.asarray(F_lane)[1:]
+    multipliers = limit_multipliers(mu_lane, rows, problem, scale) if mu_lane is not None else {}
+    table, active = {}, []
+    for k, name in enumerate(LIMITS):
+        if name not in problem.limits:
+            continue
+        excess = float(np.max(g[rows == k]))
+        is_active = excess >= -tolerance
+        if is_active:
+            active.append(name)
+        table[name] = dict(limit=problem.limits[name], value=problem.limits[name] * (1.0 + excess),
+                           slack=-excess, active=bool(is_active), unit=LIMIT_UNITS[name],
+                           multiplier=multipliers.get(name, math.nan),
+                           violated=bool(excess > 1e-6))
+    return table, active, multipliers
+
+
+def _common_fields(problem: Problem, x, q: dict) -> dict:
+    return dict(
+        diameter=float(x[0]), width=float(x[1]), lam=float(x[2]), objective=float(q["objective"]),
+        drawbar_pull=float(q["drawbar_pull"]), wheel_mass=float(q["wheel_mass"]),
+        sinkage=float(np.max(q["sinkage_per_slip"])), deformation=float(q["deformation"]),
+        torque=float(np.max(q["torque_per_slip"])),
+        drawbar_pull_coefficient=float(q["drawbar_pull_coefficient"]),
+        tractive_efficiency=float(q["tractive_efficiency"]),
+        objective_name=problem.objective, objective_unit=OBJECTIVE_UNITS[problem.objective],
+        per_slip=dict(slip=list(problem.slips), drawbar_pull=np.asarray(q["drawbar_pull_per_slip"]).tolist(),
+                      sinkage=np.asarray(q["sinkage_per_slip"]).tolist(),
+                      torque=np.asarray(q["torque_per_slip"]).tolist(),
+                      tractive_efficiency=np.asarray(q["efficiency_per_slip"]).tolist()),
+        problem=problem)
+
+
+def _build_result(problem, options, *, runner, state, mu, rho, kkt, converged, scale, paths,
+                  outer_iterations, inner_iterations, starts, wall_time) -> DesignResult:
+    real = runner.real
+    objective = -state.F[:, 0] * scale
+    excess = kkt["feasibility"]
+    feasible = state.valid & (excess <= options.report_feasibility_tolerance) & real
+    if feasible.any():
+        # Best feasible objective; among near-ties (1e-9 relative) prefer a converged start.
+        best_value = np.max(objective[feasible])
+        near = feasible & (objective >= best_value - 1e-9 * abs(best_value))
+        pool = near & converged if (near & converged).any() else near
+        lane = int(np.flatnonzero(pool)[np.argmax(objective[pool])])
+    else:
+        candidates = np.where(real & state.valid, excess, np.inf)
+        lane = int(np.argmin(candidates))
+    z = np.sin(state.v[lane]) ** 2
+    x = problem_design(problem, z)
+    q = _quantities(state.q, lane)
+    rows = runner.rows
+    table, active, multipliers = _limit_table(problem, state.F[lane], mu[lane], rows, scale,
+                                              options.active_tolerance)
+    grad_z = state.J[lane, 0] + mu[lane] @ state.J[lane, 1:]
+    bounds_active, bound_values = bound_multipliers(grad_z, z, problem, scale)
+    is_feasible = bool(feasible[lane])
+    is_converged = bool(converged[lane])
+    if is_feasible and is_converged:
+        status = "optimal"
+        message = (f"optimum found: {problem.objective} = {float(q['objective']):.6g} "
+                   f"{OBJECTIVE_UNITS[problem.objective]}; active limits: {', '.join(active) or 'none'}")
+    elif is_feasible:
+        status = "feasible, not converged"
+        message = (f"best feasible design after {outer_iterations} iterations; the KKT tolerance was not met "
+                   f"(stationarity {kkt['stationarity'][lane]:.1e})")
+    else:
+        status = "infeasible"
+        message = "no start ended feasible although phase 1 found a feasible design; the least-violating end point is shown"
+    start_rows = []
+    for k in np.flatnonzero(real):
+        start_rows.append(dict(start=problem_design(problem, starts[k]).tolist(),
+                               end=problem_design(problem, np.sin(state.v[k]) ** 2).tolist(),
+                               objective=float(objective[k]), feasible=bool(feasible[k]),
+                               converged=bool(converged[k]), violation=float(excess[k]),
+                               valid=bool(state.valid[k])))
+    return DesignResult(
+        **_common_fields(problem, x, q), feasible=is_feasible, active_limits=active,
+        multipliers=multipliers, iterations=int(outer_iterations), evaluations=int(runner.evaluations),
+        status=status, message=message, limits=table, active_bounds=bounds_active,
+        bound_multipliers=bound_values,
+        multiplier_sentences=multiplier_sentences(problem, multipliers, active, bound_values),
+        kkt=dict(stationarity=float(kkt["stationarity"][lane]), feasibility=float(excess[lane]),
+                 complementarity=float(kkt["complementarity"][lane]), kkt_tolerance=options.kkt_tolerance,
+                 feasibility_tolerance=options.feasibility_tolerance, penalty=float(rho[lane]),
+                 row_multipliers=np.asarray(mu[lane]).tolist(), objective_scale=scale),
+        converged=is_converged, inner_iterations=int(inner_iterations[lane]),
+        traction_evaluations=int(runner.evaluations) * len(problem.slips), starts=start_rows,
+        path=np.asarray(paths[lane]), wall_time=wall_time)
+
+
+def _build_infeasible_result(problem, options, *, runner, out, measure, v0, conflicts, wall_time) -> DesignResult:
+    lane = int(np.argmin(measure))
+    v = np.asarray(out["v"])[lane]
+    x = problem_design(problem, np.sin(v) ** 2)
+    q = _quantities(out["q"], lane)
+    table, _, _ = _limit_table(problem, np.asarray(out["F"])[lane], None, runner.rows, 1.0,
+                               options.active_tolerance)
+    violated = [name for name, info in table.items() if info["violated"]]
+    F_all = np.asarray(out["F"])
+    start_rows = [dict(start=problem_design(problem, np.sin(v0[k]) ** 2).tolist(),
+                       end=problem_design(problem, np.sin(np.asarray(out["v"])[k]) ** 2).tolist(),
+                       objective=float(-F_all[k, 0] * float(runner.data.objective_scale)),
+                       feasible=False, converged=False,
+                       violation=float(np.max(np.maximum(F_all[k, 1:], 0.0))), valid=bool(np.isfinite(measure[k])))
+                  for k in np.flatnonzero(runner.real)]
+    words = []
+    for conflict in conflicts:
+        names = conflict["limits"]
+        text = " and ".join(f"{n} <= {problem.limits[n]:g} {LIMIT_UNITS[n]}" for n in names)
+        if len(names) == 1:
+            name = names[0]
+            best = problem.limits[name] * (1.0 + conflict["smallest_excess"])
+            text += f" (the smallest {name} within the bounds is {best:.4g} {LIMIT_UNITS[name]})"
+        words.append(text)
+    message = ("infeasible: no design within the bounds meets the limits; cannot be met together: "
+               + "; ".join(words) + ". The least-violating design is shown (violated: "
+               + ", ".join(f"{n} {table[n]['value']:.4g} > {table[n]['limit']:g} {LIMIT_UNITS[n]}"
+                           for n in violated) + ").")
+    return DesignResult(
+        **_common_fields(problem, x, q), feasible=False, active_limits=[], multipliers={},
+        iterations=0, evaluations=int(runner.evaluations), status="infeasible", message=message,
+        limits=table, conflicts=conflicts, converged=False, starts=start_rows,
+        traction_evaluations=int(runner.evaluations) * len(problem.slips),
+        path=np.asarray(out["path"][lane][: int(out["it"][lane]) + 1]), wall_time=wall_time,
+        violated_limits=violated)
+
+
+def _build_invalid_result(problem, out, runner, options, wall_time) -> DesignResult:
+    from .. import status as st
+    codes = np.asarray(out["q"]["status"])[runner.real]
+    combined = int(np.bitwise_or.reduce(codes)) if codes.size else 0
+    reasons = "; ".join(st.describe(combined)) or "non-finite model output"
+    x = problem_design(problem, np.sin(np.asarray(out["v"])[0]) ** 2)
+    q = _quantities(out["q"], 0)
+    message = (f"no valid design: the model cannot represent the designs tried within the bounds "
+               f"({reasons}). Check the load, the soil and the bounds.")
+    fields = _common_fields(problem, x, q)
+    for key in ("objective", "drawbar_pull", "wheel_mass", "sinkage", "deformation", "torque",
+                "drawbar_pull_coefficient", "tractive_efficiency"):
+        if key != "wheel_mass":
+            fields[key] = math.nan
+    return DesignResult(**fields, feasible=False, active_limits=[], multipliers={}, iterations=0,
+                        evaluations=int(runner.evaluations), status="no valid design", message=message,
+                        traction_evaluations=int(runner.evaluations) * len(problem.slips),
+                        path=np.asarray([x]), wall_time=wall_time)

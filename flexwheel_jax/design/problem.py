@@ -1,0 +1,397 @@
+"""Wheel design problems: variables with bounds, objective, limits, load case; TOML loader.
+
+A `Problem` says: on this soil, under this per-wheel load, choose diameter D (m), width
+B (m) and equivalent-width coefficient lam (-) inside their bounds (any of them may be
+fixed) to maximise an objective at one design slip or averaged over several slips, while
+wheel mass (kg), dynamic sinkage (m), deformation (m) and driving torque (N m) stay at
+or below their limits.
+
+Objectives (per wheel, at slip i; averaged over the slips when several are given):
+    drawbar_pull               DP (N)
+    drawbar_pull_coefficient   DP / W (-)
+    tractive_efficiency        DP (1 - i) r / T (-),  r = D/2, T the driving torque
+
+`load_problem(path)` reads the TOML schema of issue 3; every error is a `ProblemError`
+(a `ValueError`) that names the file, the section and the key.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from pathlib import Path
+from typing import Any, Mapping, Union
+
+from ..params import JLU_M1, REFERENCE_WHEEL, SOIL_RANGES, WHEEL_RANGES, Soil, Wheel
+from ..traction import SINKAGE_MODELS
+from .mass import DEFAULT_MASS_MODEL, MassFunction, MassModel
+
+__all__ = [
+    "OBJECTIVES",
+    "OBJECTIVE_UNITS",
+    "LIMITS",
+    "LIMIT_UNITS",
+    "VARIABLES",
+    "VARIABLE_UNITS",
+    "SOIL_PRESETS",
+    "Problem",
+    "ProblemError",
+    "load_problem",
+    "problem_from_dict",
+]
+
+OBJECTIVES = ("drawbar_pull", "drawbar_pull_coefficient", "tractive_efficiency")
+OBJECTIVE_UNITS = {"drawbar_pull": "N", "drawbar_pull_coefficient": "-", "tractive_efficiency": "-"}
+LIMITS = ("wheel_mass", "sinkage", "deformation", "torque")
+LIMIT_UNITS = {"wheel_mass": "kg", "sinkage": "m", "deformation": "m", "torque": "N·m"}
+VARIABLES = ("diameter", "width", "lam")
+VARIABLE_UNITS = {"diameter": "m", "width": "m", "lam": "-"}
+SOIL_PRESETS = {"JLU-M-1": JLU_M1}
+
+_SOIL_KEYS = ("n", "kc", "kphi", "c", "phi_deg", "K", "density")
+_WHEEL_KEYS = ("k1", "k2", "lug_height", "rebound", "rigid")
+_MASS_KEYS = ("hub", "carcass_areal_density", "rim_linear_density")
+_SECTIONS = ("soil", "wheel", "load", "objective", "variables", "limits", "mass_model")
+
+
+class ProblemError(ValueError):
+    """A design problem that cannot be set up; the message names the file, section and key."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Problem:
+    """A wheel sizing problem (SI units).
+
+    Attributes:
+        soil: the soil, with the gravity of its environment (`fw.Soil`).
+        wheel: fixed wheel properties (k1, k2, lug_height, rebound, rigid); its diameter,
+            width and lam are placeholders, replaced by the design variables.
+        load: vertical load per wheel W (N).
+        bounds: {"diameter": (lo, hi) m, "width": (lo, hi) m, "lam": (lo, hi) -}; lo == hi fixes it.
+        objective: one of `OBJECTIVES` (maximised).
+        slips: design slip(s) i (-); the objective is averaged over them and the sinkage
+            and torque limits hold at each of them.
+        sinkage_model: "lyasko" or "equilibrium" (see `fw.traction`).
+        limits: {name: upper limit} for any subset of `LIMITS` (units in `LIMIT_UNITS`).
+        mass_model: a `MassModel` or any traceable function (diameter, width, lam) -> kg.
+        name: short label used in reports.
+        source: the file the problem came from (for messages), if any.
+        load_note: how the load was obtained, e.g. "10000 kg x 1.62 m/s^2 / 6 wheels".
+    """
+
+    soil: Soil
+    load: float
+    bounds: Mapping[str, tuple[float, float]]
+    objective: str = "drawbar_pull"
+    slips: tuple[float, ...] = (0.2,)
+    sinkage_model: str = "lyasko"
+    limits: Mapping[str, float] = dataclasses.field(default_factory=dict)
+    wheel: Wheel = REFERENCE_WHEEL
+    mass_model: Union[MassModel, MassFunction] = DEFAULT_MASS_MODEL
+    name: str = "problem"
+    source: str | None = None
+    load_note: str = ""
+
+    def __post_init__(self):
+        where = self.source or "Problem"
+        if self.objective not in OBJECTIVES:
+            raise ProblemError(f"{where}: objective = {self.objective!r} is not one of {', '.join(OBJECTIVES)}")
+        if self.sinkage_model not in SINKAGE_MODELS:
+            raise ProblemError(f"{where}: sinkage_model = {self.sinkage_model!r} is not one of "
+                               f"{', '.join(SINKAGE_MODELS)}")
+        if not (isinstance(self.load, (int, float)) and math.isfinite(self.load) and self.load > 0):
+            raise ProblemError(f"{where}: load = {self.load!r} must be a positive number of N")
+        slips = tuple(float(s) for s in self.slips)
+        if not slips or not all(0.0 <= s < 1.0 for s in slips):
+            raise ProblemError(f"{where}: slips = {list(self.slips)} must be a non-empty list of slips in [0, 1)")
+        object.__setattr__(self, "slips", slips)
+        bounds = {}
+        for name in VARIABLES:
+            if name not in self.bounds:
+                raise ProblemError(f"{where}: bounds has no {name!r}; give (lower, upper) or (value, value)")
+            lo, hi = (float(v) for v in self.bounds[name])
+            _check_variable(where, name, lo, hi)
+            bounds[name] = (lo, hi)
+        extra = set(self.bounds) - set(VARIABLES)
+        if extra:
+            raise ProblemError(f"{where}: unknown design variable(s) {sorted(extra)}; allowed: {', '.join(VARIABLES)}")
+        object.__setattr__(self, "bounds", bounds)
+        limits = {}
+        for name, value in self.limits.items():
+            if name not in LIMITS:
+                raise ProblemError(f"{where}: unknown limit {name!r}; allowed: {', '.join(LIMITS)}")
+            value = float(value)
+            if not (math.isfinite(value) and value > 0):
+                raise ProblemError(f"{where}: limit {name} = {value:g} must be a positive number ({LIMIT_UNITS[name]})")
+            limits[name] = value
+        object.__setattr__(self, "limits", {k: limits[k] for k in LIMITS if k in limits})
+        if not callable(self.mass_model):
+            raise ProblemError(f"{where}: mass_model must be a MassModel or a function (diameter, width, lam) -> kg")
+
+    @property
+    def free(self) -> tuple[str, ...]:
+        """Names of the design variables that are not fixed."""
+        return tuple(n for n in VARIABLES if self.bounds[n][0] < self.bounds[n][1])
+
+    @property
+    def lower(self) -> tuple[float, float, float]:
+        """Lower bounds (D m, B m, lam -)."""
+        return tuple(self.bounds[n][0] for n in VARIABLES)
+
+    @property
+    def upper(self) -> tuple[float, float, float]:
+        """Upper bounds (D m, B m, lam -)."""
+        return tuple(self.bounds[n][1] for n in VARIABLES)
+
+    def replace(self, **changes) -> "Problem":
+        """A copy with some fields changed (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+    def describe(self) -> str:
+        """One line per element of the problem, in words."""
+        slips = ", ".join(f"{s:g}" for s in self.slips)
+        lines = [f"problem  {self.name}" + (f"  ({self.source})" if self.source else ""),
+                 f"load     W = {self.load:.6g} N per wheel" + (f"  ({self.load_note})" if self.load_note else ""),
+                 f"soil     gravity {float(self.soil.gravity):g} m/s^2; sinkage model {self.sinkage_model}",
+                 f"maximize {self.objective} at slip{'s' if len(self.slips) > 1 else ''} {slips}"
+                 + ("  (averaged)" if len(self.slips) > 1 else "")]
+        for name in VARIABLES:
+            lo, hi = self.bounds[name]
+            unit = VARIABLE_UNITS[name]
+            lines.append(f"variable {name:9s} " + (f"fixed at {lo:g} {unit}" if lo == hi else f"in [{lo:g}, {hi:g}] {unit}"))
+        for name, value in self.limits.items():
+            lines.append(f"limit    {name:11s} <= {value:g} {LIMIT_UNITS[name]}")
+        if not self.limits:
+            lines.append("limits   none")
+        return "\n".join(lines)
+
+
+def _check_variable(where: str, name: str, lo: float, hi: float) -> None:
+    unit = VARIABLE_UNITS[name]
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        raise ProblemError(f"{where}: [variables] {name} bounds must be finite numbers ({unit})")
+    if lo > hi:
+        raise ProblemError(f"{where}: [variables] {name} = [{lo:g}, {hi:g}]: the lower bound exceeds the upper")
+    if lo <= 0:
+        raise ProblemError(f"{where}: [variables] {name} lower bound {lo:g} must be > 0 ({unit})")
+    if name == "lam" and hi > 1.0:
+        raise ProblemError(f"{where}: [variables] lam upper bound {hi:g} must be <= 1 (lam is in (0, 1])")
+
+
+# ----------------------------------------------------------------------------- TOML
+
+def load_problem(path: Union[str, Path]) -> Problem:
+    """Read a design problem from a TOML file (schema: module docstring and README).
+
+    Raises:
+        ProblemError: the file is missing, is not TOML, or a key is unknown, missing,
+            of the wrong type or out of range; the message names the file and the key.
+    """
+    path = Path(path)
+    try:
+        with open(path, "rb") as handle:
+            data = tomllib.load(handle)
+    except FileNotFoundError:
+        raise ProblemError(f"{path}: no such problem file") from None
+    except tomllib.TOMLDecodeError as err:
+        raise ProblemError(f"{path}: not valid TOML: {err}") from None
+    return problem_from_dict(data, source=str(path), name=path.stem)
+
+
+def problem_from_dict(data: Mapping[str, Any], source: str = "<problem>", name: str = "problem") -> Problem:
+    """Build a `Problem` from the parsed TOML mapping (see `load_problem`)."""
+    reader = _Reader(source)
+    top = dict(data)
+    name = top.pop("name", name)
+    top.pop("description", None)
+    reader.unknown("", top, _SECTIONS, what="section")
+    for section in _SECTIONS:
+        if section in top and not isinstance(top[section], Mapping):
+            raise ProblemError(f"{source}: [{section}] must be a table (a [{section}] section)")
+
+    soil = _read_soil(reader, dict(top.get("soil", {})))
+    wheel = _read_wheel(reader, dict(top.get("wheel", {})))
+    load, load_note = _read_load(reader, top, soil)
+    objective, slips, model = _read_objective(reader, dict(top.get("objective", {})))
+    bounds = _read_variables(reader, top)
+    limits = _read_limits(reader, dict(top.get("limits", {})))
+    mass = _read_mass(reader, dict(top.get("mass_model", {})))
+    return Problem(soil=soil, wheel=wheel, load=load, bounds=bounds, objective=objective, slips=slips,
+                   sinkage_model=model, limits=limits, mass_model=mass, name=str(name), source=source,
+                   load_note=load_note)
+
+
+class _Reader:
+    """Typed access to TOML values with errors that name the file, section and key."""
+
+    def __init__(self, source: str):
+        self.source = source
+
+    def fail(self, section: str, key: str, message: str):
+        where = f"[{section}] {key}" if section else key
+        raise ProblemError(f"{self.source}: {where}: {message}")
+
+    def unknown(self, section: str, table: Mapping, allowed, what="key"):
+        for key in table:
+            if key not in allowed:
+                label = f"[{section}] " if section else ""
+                raise ProblemError(f"{self.source}: unknown {what} {label}{key!r}; allowed: {', '.join(allowed)}")
+
+    def number(self, section: str, key: str, value, *, low=None, low_inclusive=True, high=None,
+               high_inclusive=True, unit="") -> float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            self.fail(section, key, f"expected a number ({unit}), got {value!r}")
+        value = float(value)
+        if not math.isfinite(value):
+            self.fail(section, key, f"expected a finite number ({unit}), got {value!r}")
+        bad_low = low is not None and (value < low if low_inclusive else value <= low)
+        bad_high = high is not None and (value > high if high_inclusive else value >= high)
+        if bad_low or bad_high:
+            left = "[" if low_inclusive else "("
+            right = "]" if high_inclusive and high is not None else ")"
+            lo = "-inf" if low is None else f"{low:g}"
+            hi = "inf" if high is None else f"{high:g}"
+            self.fail(section, key, f"{value:g} is outside {left}{lo}, {hi}{right} {unit}".rstrip())
+        return value
+
+
+def _range_number(reader: _Reader, section: str, key: str, value, rng) -> float:
+    lo, hi, lo_in, hi_in, unit = rng
+    return reader.number(section, key, value, low=None if math.isinf(lo) else lo, low_inclusive=lo_in,
+                         high=None if math.isinf(hi) else hi, high_inclusive=hi_in, unit=unit)
+
+
+def _preset_key(name: str) -> str:
+    return "".join(ch for ch in name.lower() if ch.isalnum())
+
+
+def _read_soil(reader: _Reader, table: dict) -> Soil:
+    if "phi" in table:
+        reader.fail("soil", "phi", "give the friction angle in degrees as phi_deg")
+    reader.unknown("soil", table, ("preset", "gravity") + _SOIL_KEYS)
+    preset = table.pop("preset", None)
+    presets = {_preset_key(k): v for k, v in SOIL_PRESETS.items()}
+    if preset is not None:
+        if not isinstance(preset, str) or _preset_key(preset) not in presets:
+            reader.fail("soil", "preset", f"{preset!r} is not a known soil; known: {', '.join(SOIL_PRESETS)}")
+        base = presets[_preset_key(preset)]
+    else:
+        missing = [k for k in _SOIL_KEYS if k not in table]
+        if missing:
+            reader.fail("soil", missing[0], "missing; give preset = \"JLU-M-1\" or all of "
+                        + ", ".join(_SOIL_KEYS))
+        base = JLU_M1
+    values = {}
+    for key, value in table.items():
+        if key == "phi_deg":
+            values["phi"] = math.radians(reader.number("soil", key, value, low=0.0, low_inclusive=False,
+                                                       high=90.0, high_inclusive=False, unit="deg"))
+        else:
+            field = key
+            values[field] = _range_number(reader, "soil", key, value, SOIL_RANGES[field])
+    return base.replace(**values)
+
+
+def _read_wheel(reader: _Reader, table: dict) -> Wheel:
+    for key in ("diameter", "width", "lam"):
+        if key in table:
+            reader.fail("wheel", key, "is a design variable: set it in [variables] (a number fixes it)")
+    reader.unknown("wheel", table, _WHEEL_KEYS)
+    values = {}
+    for key, value in table.items():
+        if key == "rigid":
+            if not isinstance(value, bool):
+                reader.fail("wheel", key, f"expected true or false, got {value!r}")
+            values[key] = value
+        else:
+            values[key] = _range_number(reader, "wheel", key, value, WHEEL_RANGES[key])
+    wheel = REFERENCE_WHEEL.replace(**values)
+    if not wheel.rigid and float(wheel.k1) <= 0 and float(wheel.k2) <= 0:
+        reader.fail("wheel", "k1", "k1 and k2 are both 0: a flexible wheel needs a stiffness > 0")
+    return wheel
+
+
+def _read_load(reader: _Reader, top: dict, soil: Soil) -> tuple[float, str]:
+    if "load" not in top:
+        raise ProblemError(f"{reader.source}: [load] is missing; give wheel_load (N), "
+                           "or rover_mass (kg) and wheel_count")
+    table = dict(top["load"])
+    reader.unknown("load", table, ("wheel_load", "rover_mass", "wheel_count"))
+    if "wheel_load" in table:
+        for key in ("rover_mass", "wheel_count"):
+            if key in table:
+                reader.fail("load", key, "give either wheel_load or rover_mass and wheel_count, not both")
+        load = reader.number("load", "wheel_load", table["wheel_load"], low=0.0, low_inclusive=False, unit="N")
+        return load, ""
+    for key in ("rover_mass", "wheel_count"):
+        if key not in table:
+            reader.fail("load", key, "missing; give wheel_load (N), or rover_mass (kg) and wheel_count")
+    mass = reader.number("load", "rover_mass", table["rover_mass"], low=0.0, low_inclusive=False, unit="kg")
+    count = table["wheel_count"]
+    if isinstance(count, bool) or not isinstance(count, int) or count < 1:
+        reader.fail("load", "wheel_count", f"expected a positive integer, got {count!r}")
+    gravity = float(soil.gravity)
+    load = mass * gravity / count
+    return load, f"{mass:g} kg x {gravity:g} m/s^2 / {count} wheels"
+
+
+def _read_objective(reader: _Reader, table: dict) -> tuple[str, tuple[float, ...], str]:
+    reader.unknown("objective", table, ("maximize", "slip", "slips", "sinkage_model"))
+    objective = table.get("maximize", "drawbar_pull")
+    if objective not in OBJECTIVES:
+        reader.fail("objective", "maximize", f"{objective!r} is not one of {', '.join(OBJECTIVES)}")
+    if "slip" in table and "slips" in table:
+        reader.fail("objective", "slips", "give either slip or slips, not both")
+    if "slips" in table:
+        raw = table["slips"]
+        if not isinstance(raw, list) or not raw:
+            reader.fail("objective", "slips", f"expected a non-empty list of slips, got {raw!r}")
+        slips = tuple(reader.number("objective", "slips", s, low=0.0, high=1.0, high_inclusive=False, unit="-")
+                      for s in raw)
+    else:
+        slips = (reader.number("objective", "slip", table.get("slip", 0.2), low=0.0, high=1.0,
+                               high_inclusive=False, unit="-"),)
+    model = table.get("sinkage_model", "lyasko")
+    if model not in SINKAGE_MODELS:
+        reader.fail("objective", "sinkage_model", f"{model!r} is not one of {', '.join(SINKAGE_MODELS)}")
+    return objective, slips, model
+
+
+def _read_variables(reader: _Reader, top: dict) -> dict[str, tuple[float, float]]:
+    if "variables" not in top:
+        raise ProblemError(f"{reader.source}: [variables] is missing; give diameter, width and lam "
+                           "as [lower, upper] or a number to fix it")
+    table = dict(top["variables"])
+    reader.unknown("variables", table, VARIABLES)
+    bounds = {}
+    for name in VARIABLES:
+        if name not in table:
+            reader.fail("variables", name, "missing; give [lower, upper] or a number to fix it")
+        value = table[name]
+        unit = VARIABLE_UNITS[name]
+        if isinstance(value, list):
+            if len(value) != 2:
+                reader.fail("variables", name, f"expected [lower, upper], got a list of {len(value)}")
+            lo, hi = (reader.number("variables", name, v, unit=unit) for v in value)
+        else:
+            lo = hi = reader.number("variables", name, value, unit=unit)
+        try:
+            _check_variable(reader.source, name, lo, hi)
+        except ProblemError as err:
+            raise ProblemError(str(err)) from None
+        bounds[name] = (lo, hi)
+    return bounds
+
+
+def _read_limits(reader: _Reader, table: dict) -> dict[str, float]:
+    reader.unknown("limits", table, LIMITS)
+    return {key: reader.number("limits", key, value, low=0.0, low_inclusive=False, unit=LIMIT_UNITS[key])
+            for key, value in table.items()}
+
+
+def _read_mass(reader: _Reader, table: dict) -> MassModel:
+    reader.unknown("mass_model", table, _MASS_KEYS)
+    units = {"hub": "kg", "carcass_areal_density": "kg/m^2", "rim_linear_density": "kg/m"}
+    values = {key: reader.number("mass_model", key, value, low=0.0, unit=units[key]) for key, value in table.items()}
+    return DEFAULT_MASS_MODEL.replace(**values)

@@ -1,0 +1,154 @@
+"""Size a flexible wheel for a design problem file: the best wheel within the bounds and limits.
+
+    python optimize/size_wheel.py [PROBLEM.toml] [--json OUT.json] [--plot OUT.png] [--starts N]
+
+Without PROBLEM it runs optimize/problems/pressurized_rover.toml (a 6-wheel, 10,000 kg
+pressurized rover on the Moon). Prints the problem, a progress bar, the result table and
+the timings (compilation separately), and writes the result as JSON and a figure: the
+objective over the diameter-width plane at the optimum's lambda, with the limit contours,
+the infeasible region, the optimum and the optimiser's path. Outputs default to
+optimize/out/<problem>.json and .png. Exit status: 0 for a feasible result, 1 when the
+problem is infeasible or has no valid design, 2 for a bad problem file.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+DEFAULT_PROBLEM = HERE / "problems" / "pressurized_rover.toml"
+OUT = HERE / "out"
+
+
+def parse_args(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                     formatter_class=argparse.RawDescriptionHelpFormatter,
+                                     epilog="Problem file schema: see README, section 'Problem file schema'.")
+    parser.add_argument("problem", nargs="?", default=str(DEFAULT_PROBLEM),
+                        help=f"problem TOML file (default: {DEFAULT_PROBLEM.relative_to(HERE.parent)})")
+    parser.add_argument("--json", metavar="OUT.json", help="result JSON (default optimize/out/<problem>.json)")
+    parser.add_argument("--plot", metavar="OUT.png", help="figure (default optimize/out/<problem>.png)")
+    parser.add_argument("--no-plot", action="store_true", help="skip the figure")
+    parser.add_argument("--starts", type=int, default=8, metavar="N", help="starting points solved at once (default 8)")
+    parser.add_argument("--grid", type=int, default=41, metavar="N", help="figure grid points per axis (default 41)")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    return parser.parse_args(argv)
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    os.environ.setdefault("MPLBACKEND", "Agg")
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    import flexwheel_jax.design as fwd
+
+    try:
+        problem = fwd.load_problem(args.problem)
+    except fwd.ProblemError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    if args.starts < 1:
+        print("error: --starts must be >= 1", file=sys.stderr)
+        return 2
+    json_path = Path(args.json) if args.json else OUT / f"{problem.name}.json"
+    plot_path = None if args.no_plot else (Path(args.plot) if args.plot else OUT / f"{problem.name}.png")
+    options = fwd.Options(starts=args.starts)
+    print(problem.describe())
+    print()
+
+    compile_seconds = fwd.warm_up(problem, options)
+    print(f"compiled the optimiser in {compile_seconds:.1f} s", flush=True)
+    started = time.perf_counter()
+    result = fwd.optimize(problem, options, progress=not args.quiet)
+    solve_seconds = time.perf_counter() - started
+    print(result.table())
+    print()
+    result.to_json(json_path)
+    print(f"wrote {json_path}")
+
+    plot_seconds = 0.0
+    if plot_path is not None:
+        started = time.perf_counter()
+        draw(problem, result, plot_path, grid=args.grid, options=options)
+        plot_seconds = time.perf_counter() - started
+        print(f"wrote {plot_path}")
+    print(f"timings: compile {compile_seconds:.1f} s, optimise {solve_seconds:.2f} s (after compilation), "
+          f"figure {plot_seconds:.1f} s ({args.grid}x{args.grid} evaluations)")
+    return 0 if result.feasible else 1
+
+
+def draw(problem, result, path: Path, grid: int = 41, options=None) -> None:
+    """Objective over two design variables (diameter-width when both are free) at the optimum's third."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    import flexwheel_jax.design as fwd
+
+    names = fwd.VARIABLES
+    free = [i for i, n in enumerate(names) if problem.bounds[n][0] < problem.bounds[n][1]]
+    plane = [0, 1] if {0, 1} <= set(free) else (free + [i for i in range(3) if i not in free])[:2]
+    i, j = plane
+    best = result.design
+    axis_i = np.linspace(*problem.bounds[names[i]], grid) if i in free else np.array([best[i]])
+    axis_j = np.linspace(*problem.bounds[names[j]], grid) if j in free else np.array([best[j]])
+    A, Bm = np.meshgrid(axis_i, axis_j, indexing="ij")
+    designs = np.broadcast_to(best, A.shape + (3,)).copy()
+    designs[..., i], designs[..., j] = A, Bm
+    ev = fwd.evaluate_designs(problem, designs, options)
+
+    units = {"diameter": "m", "width": "m", "lam": "-"}
+    fig, ax = plt.subplots(figsize=(7.5, 5.8), constrained_layout=True)
+    objective = np.where(ev["valid"], ev["objective"], np.nan)
+    label = f"{problem.objective} ({fwd.OBJECTIVE_UNITS[problem.objective]})"
+    if len(axis_i) > 1 and len(axis_j) > 1:
+        filled = ax.contourf(A, Bm, objective, levels=24, cmap="viridis")
+        fig.colorbar(filled, ax=ax, label=label)
+        infeasible = np.where(ev["valid"] & ~ev["feasible"], 1.0, np.nan)
+        if np.isfinite(infeasible).any():
+            with plt.rc_context({"hatch.color": (0.0, 0.0, 0.0, 0.3), "hatch.linewidth": 0.6}):
+                ax.contourf(A, Bm, np.nan_to_num(infeasible, nan=0.0), levels=[0.5, 1.5], colors="none",
+                            hatches=["//"])
+        colors = dict(wheel_mass="tab:red", sinkage="tab:orange", deformation="tab:pink", torque="white")
+        for name, limit in problem.limits.items():
+            values = np.where(ev["valid"], ev[name], np.nan)
+            if np.nanmin(values) < limit < np.nanmax(values):
+                lines = ax.contour(A, Bm, values, levels=[limit], colors=colors[name], linewidths=1.8)
+                ax.clabel(lines, fmt={limit: f"{name} = {limit:g} {fwd.LIMIT_UNITS[name]}"}, fontsize=8)
+        if (~ev["valid"]).any():
+            ax.contourf(A, Bm, (~ev["valid"]).astype(float), levels=[0.5, 1.5], colors="lightgrey")
+        ax.set_ylabel(f"{names[j]} ({units[names[j]]})")
+    else:
+        x = axis_i if len(axis_i) > 1 else axis_j
+        ax.plot(x, objective.ravel(), color="tab:blue")
+        ax.set_ylabel(label)
+    path_points = np.asarray(result.path) if result.path is not None else np.empty((0, 3))
+    if path_points.ndim == 2 and len(path_points) and len(axis_j) > 1:
+        ax.plot(path_points[:, i], path_points[:, j], "-", color="black", lw=1.0, marker=".", ms=3,
+                label="optimiser path (returned start)")
+        ax.plot(path_points[0, i], path_points[0, j], "o", mfc="none", mec="black", label="start")
+    for start in result.starts:
+        if len(axis_j) > 1:
+            ax.plot(start["end"][i], start["end"][j], "x", color="white", ms=5)
+    if len(axis_j) > 1:
+        ax.plot(best[i], best[j], "*", color="gold", mec="black", ms=16,
+                label=("optimum" if result.feasible else "least-violating design"))
+        ax.legend(loc="upper left", fontsize=8, framealpha=0.85)
+    k = [n for n in range(3) if n not in plane][0]
+    ax.set_xlabel(f"{names[i]} ({units[names[i]]})")
+    ax.set_title(f"{problem.name}: {problem.objective} at {names[k]} = {best[k]:.4g}; "
+                 f"hatched: limits violated", fontsize=10)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

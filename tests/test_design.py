@@ -1,0 +1,389 @@
+"""Tests of flexwheel_jax.design: problems and TOML errors, mass model, optimiser, report, script.
+
+Every optimisation here uses the same static shape (lyasko sinkage, one design slip, the
+default mass-model class, 8 starts), so the optimiser's kernel compiles once for the whole
+module; dense grids are evaluated with that same kernel. The size_wheel.py smoke test runs
+in a subprocess started at the beginning of the module, so its compilation overlaps the
+in-process tests.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+from functools import lru_cache
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import flexwheel_jax.design as fwd
+from flexwheel_jax.design.evaluate import design_quantities, prepare
+
+ROOT = Path(__file__).resolve().parents[1]
+DATA = ROOT / "tests" / "data"
+MAIN_PROBLEM = ROOT / "optimize" / "problems" / "pressurized_rover.toml"
+SCRIPT = ROOT / "optimize" / "size_wheel.py"
+OPTIONS = fwd.Options(starts=8)
+REQUIRED_JSON = ("diameter", "width", "lam", "objective", "drawbar_pull", "wheel_mass", "sinkage",
+                 "deformation", "torque", "feasible", "active_limits", "multipliers", "iterations",
+                 "evaluations")
+
+# (problem file, expected active limits, grid points per variable). The grids span the
+# whole box; they are finer along the width, where the rover's feasible set is thin.
+OPTIMA = {
+    "no_active_limit": (DATA / "no_active_limit.toml", set(), (11, 41, 6)),
+    "two_active_limits": (MAIN_PROBLEM, {"wheel_mass", "sinkage"}, (41, 161, 2)),
+    "one_active_limit": (DATA / "torque_limited.toml", {"torque"}, (81, 41, 1)),
+}
+
+
+# ----------------------------------------------------------------------------- fixtures
+
+@pytest.fixture(scope="module", autouse=True)
+def smoke_process(tmp_path_factory):
+    """Start size_wheel.py on the smoke problem now; `test_size_wheel_script` collects it."""
+    out = tmp_path_factory.mktemp("size_wheel")
+    env = dict(os.environ, MPLBACKEND="Agg", PYTHONPATH=str(ROOT))
+    cmd = [sys.executable, str(SCRIPT), str(DATA / "smoke.toml"), "--starts", "2", "--grid", "9",
+           "--json", str(out / "smoke.json"), "--plot", str(out / "smoke.png"), "--quiet"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT)
+    yield dict(proc=proc, out=out)
+    if proc.poll() is None:
+        proc.kill()
+        proc.communicate()
+
+
+@lru_cache(maxsize=None)
+def solved(path: str):
+    problem = fwd.load_problem(path)
+    return fwd.optimize(problem, OPTIONS)
+
+
+def grid_best(problem: fwd.Problem, points) -> tuple[float, np.ndarray]:
+    """Best feasible objective on a uniform grid over the bounds (evaluated in batches with vmap)."""
+    axes = [np.linspace(lo, hi, n) if lo < hi else np.array([lo])
+            for (lo, hi), n in zip((problem.bounds[v] for v in fwd.VARIABLES), points)]
+    designs = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    ev = fwd.evaluate_designs(problem, designs, OPTIONS)
+    assert np.all(np.isfinite(ev["objective"][ev["valid"]]))
+    values = np.where(ev["feasible"], ev["objective"], -np.inf)
+    k = int(np.argmax(values))
+    return float(values[k]), designs[k]
+
+
+# ----------------------------------------------------------------------------- mass model
+
+def test_default_mass_model_formula():
+    D, B, lam = 1.1, 0.35, 0.8
+    expected = 5.0 + 23.6 * math.pi * D * lam * B + 3.0 * math.pi * D
+    assert float(fwd.wheel_mass(D, B, lam)) == pytest.approx(expected, rel=1e-15)
+    model = fwd.MassModel(hub=7.0, carcass_areal_density=30.0, rim_linear_density=2.0)
+    assert float(model(D, B, lam)) == pytest.approx(7.0 + 30.0 * math.pi * D * lam * B + 2.0 * math.pi * D,
+                                                    rel=1e-15)
+    grad = jax.grad(lambda w: fwd.wheel_mass(D, w, lam))(B)
+    assert float(grad) == pytest.approx(23.6 * math.pi * D * lam, rel=1e-14)
+
+
+def test_mass_model_from_toml_and_user_function(tmp_path):
+    text = MAIN_PROBLEM.read_text().replace("hub = 5.0", "hub = 6.5")
+    path = tmp_path / "heavy_hub.toml"
+    path.write_text(text)
+    problem = fwd.load_problem(path)
+    assert isinstance(problem.mass_model, fwd.MassModel)
+    assert float(problem.mass_model.hub) == 6.5
+
+    def user_mass(diameter, width, lam):
+        return 2.0 + 40.0 * diameter * width
+
+    custom = problem.replace(mass_model=user_mass)
+    data, config = prepare(custom)
+    assert data.mass is None and config.mass_fn is user_mass
+    mass = jax.jit(lambda x, d: design_quantities(x, d, config)["wheel_mass"])(jnp.array([1.0, 0.3, 0.75]), data)
+    assert float(mass) == pytest.approx(2.0 + 40.0 * 1.0 * 0.3, rel=1e-15)
+
+
+def test_mass_model_parameters_reach_the_optimiser():
+    base = solved(str(MAIN_PROBLEM))
+    heavier = fwd.optimize(base.problem.replace(mass_model=fwd.MassModel(hub=6.0)), OPTIONS)
+    assert heavier.status == "optimal" and "wheel_mass" in heavier.active_limits
+    mass = 6.0 + 23.6 * math.pi * heavier.diameter * heavier.lam * heavier.width + 3.0 * math.pi * heavier.diameter
+    assert heavier.wheel_mass == pytest.approx(mass, rel=1e-12)
+    assert heavier.wheel_mass == pytest.approx(30.0, rel=1e-6)
+    # One kg less for the carcass costs about the mass multiplier in drawbar pull.
+    assert base.objective - heavier.objective == pytest.approx(base.multipliers["wheel_mass"], rel=0.05)
+
+
+# ----------------------------------------------------------------------------- problems and TOML
+
+def test_main_problem_file():
+    problem = fwd.load_problem(MAIN_PROBLEM)
+    assert problem.load == pytest.approx(10000.0 * 1.62 / 6)
+    assert float(problem.soil.gravity) == 1.62
+    assert float(problem.soil.phi) == pytest.approx(math.radians(34.6))
+    assert problem.bounds == {"diameter": (0.8, 1.2), "width": (0.2, 0.55), "lam": (0.6, 0.9)}
+    assert problem.objective == "drawbar_pull" and problem.slips == (0.2,)
+    assert set(problem.limits) == set(fwd.LIMITS)
+
+
+BASE = """
+[soil]
+preset = "JLU-M-1"
+gravity = 1.62
+[load]
+wheel_load = 2700.0
+[objective]
+slip = 0.2
+[variables]
+diameter = [0.8, 1.2]
+width = [0.2, 0.55]
+lam = [0.6, 0.9]
+[limits]
+wheel_mass = 30.0
+"""
+
+BAD_FILES = {
+    "unknown section": (BASE + "[optimizer]\nstarts = 3\n", "optimizer"),
+    "unknown limit": (BASE.replace("wheel_mass = 30.0", "mass = 30.0"), "mass"),
+    "negative limit": (BASE.replace("wheel_mass = 30.0", "wheel_mass = -3.0"), "wheel_mass"),
+    "limit not a number": (BASE.replace("wheel_mass = 30.0", 'wheel_mass = "light"'), "wheel_mass"),
+    "missing variable": (BASE.replace("lam = [0.6, 0.9]\n", ""), "lam"),
+    "reversed bounds": (BASE.replace("width = [0.2, 0.55]", "width = [0.55, 0.2]"), "width"),
+    "lam above one": (BASE.replace("lam = [0.6, 0.9]", "lam = [0.6, 1.3]"), "lam"),
+    "three bounds": (BASE.replace("diameter = [0.8, 1.2]", "diameter = [0.8, 1.0, 1.2]"), "diameter"),
+    "two loads": (BASE.replace("wheel_load = 2700.0", "wheel_load = 2700.0\nrover_mass = 1e4"), "rover_mass"),
+    "no wheel count": (BASE.replace("wheel_load = 2700.0", "rover_mass = 1e4"), "wheel_count"),
+    "bad wheel count": (BASE.replace("wheel_load = 2700.0", "rover_mass = 1e4\nwheel_count = 2.5"), "wheel_count"),
+    "slip out of range": (BASE.replace("slip = 0.2", "slip = 1.2"), "slip"),
+    "slip and slips": (BASE.replace("slip = 0.2", "slip = 0.2\nslips = [0.1]"), "slips"),
+    "bad objective": (BASE.replace("slip = 0.2", 'slip = 0.2\nmaximize = "speed"'), "maximize"),
+    "bad sinkage model": (BASE.replace("slip = 0.2", 'slip = 0.2\nsinkage_model = "bekker"'), "sinkage_model"),
+    "bad preset": (BASE.replace('preset = "JLU-M-1"', 'preset = "regolith"'), "preset"),
+    "phi in radians": (BASE.replace('preset = "JLU-M-1"', 'preset = "JLU-M-1"\nphi = 0.6'), "phi"),
+    "phi out of range": (BASE.replace('preset = "JLU-M-1"', 'preset = "JLU-M-1"\nphi_deg = 95'), "phi_deg"),
+    "incomplete soil": (BASE.replace('preset = "JLU-M-1"', "n = 1.0"), "kc"),
+    "design variable in wheel": (BASE + "[wheel]\ndiameter = 1.0\n", "diameter"),
+    "negative lug": (BASE + "[wheel]\nlug_height = -0.01\n", "lug_height"),
+    "unknown mass key": (BASE + "[mass_model]\nspokes = 2.0\n", "spokes"),
+    "no load": (BASE.replace("[load]\nwheel_load = 2700.0\n", ""), "load"),
+    "not toml": ("[soil\npreset = 1\n", "not valid TOML"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_FILES))
+def test_toml_errors_name_key_and_file(tmp_path, case):
+    text, key = BAD_FILES[case]
+    path = tmp_path / f"{case.replace(' ', '_')}.toml"
+    path.write_text(text)
+    with pytest.raises(fwd.ProblemError) as err:
+        fwd.load_problem(path)
+    message = str(err.value)
+    assert str(path) in message
+    assert key in message
+
+
+def test_missing_file_and_python_api_errors(tmp_path):
+    with pytest.raises(fwd.ProblemError, match="no such problem file"):
+        fwd.load_problem(tmp_path / "absent.toml")
+    problem = fwd.load_problem(MAIN_PROBLEM)
+    with pytest.raises(fwd.ProblemError, match="objective"):
+        problem.replace(objective="speed")
+    with pytest.raises(fwd.ProblemError, match="torque"):
+        problem.replace(limits={"torque": 0.0})
+    with pytest.raises(fwd.ProblemError, match="width"):
+        problem.replace(bounds=dict(problem.bounds, width=(0.5, 0.3)))
+
+
+# ----------------------------------------------------------------------------- optimum
+
+@pytest.mark.parametrize("case", sorted(OPTIMA))
+def test_optimum_matches_dense_grid(case):
+    path, active, points = OPTIMA[case]
+    result = solved(str(path))
+    problem = result.problem
+    assert result.status == "optimal", result.message
+    assert result.feasible and result.converged
+    assert set(result.active_limits) == active
+    best, at = grid_best(problem, points)
+    assert np.isfinite(best)
+    assert abs(result.objective - best) <= 2e-3 * abs(best), (result.design, at)
+    # The grid's best is a feasible design, so the optimum cannot be worse than it (beyond 0.2 %).
+    assert result.objective >= best - 2e-3 * abs(best)
+    # Feasible to 1e-6 relative, checked by an independent evaluation of the returned design.
+    ev = fwd.evaluate_designs(problem, result.design[None, :], OPTIONS)
+    assert ev["valid"][0]
+    assert ev["violation"][0] <= 1e-6
+    for name, limit in problem.limits.items():
+        assert ev[name][0] <= limit * (1 + 1e-6)
+    assert ev["objective"][0] == pytest.approx(result.objective, rel=1e-12)
+
+
+def _gradient(problem, x, quantity_names, active_bounds):
+    """Finite-difference gradient (physical units) of quantities at x; one-sided at active bounds."""
+    span = np.asarray(problem.upper) - np.asarray(problem.lower)
+    free = [i for i in range(3) if span[i] > 0]
+    designs, recipes = [x.copy()], []
+    for i in free:
+        h = 1e-5 * span[i]
+        name = fwd.VARIABLES[i]
+        if f"{name} upper" in active_bounds:
+            offsets, weights = [-h, -2 * h], np.array([3.0, -4.0, 1.0]) / (2 * h)   # f(x), f(x-h), f(x-2h)
+        elif f"{name} lower" in active_bounds:
+            offsets, weights = [h, 2 * h], -np.array([3.0, -4.0, 1.0]) / (2 * h)
+        else:
+            offsets, weights = [h, -h], None
+        idx = []
+        for off in offsets:
+            d = x.copy()
+            d[i] += off
+            idx.append(len(designs))
+            designs.append(d)
+        recipes.append((i, idx, weights, h))
+    ev = fwd.evaluate_designs(problem, np.array(designs), OPTIONS)
+    grads = {}
+    for name in quantity_names:
+        g = np.zeros(3)
+        values = ev[name]
+        for i, idx, weights, h in recipes:
+            if weights is None:
+                g[i] = (values[idx[0]] - values[idx[1]]) / (2 * h)
+            else:
+                g[i] = weights @ np.array([values[0], values[idx[0]], values[idx[1]]])
+        grads[name] = g
+    return grads
+
+
+@pytest.mark.parametrize("case", sorted(OPTIMA))
+def test_kkt_conditions_at_returned_point(case):
+    """grad objective - sum_k pi_k grad c_k = bound reactions, with pi_k the reported multipliers."""
+    result = solved(str(OPTIMA[case][0]))
+    problem = result.problem
+    x = result.design
+    names = ["objective"] + list(problem.limits)
+    grads = _gradient(problem, x, names, result.active_bounds)
+    residual = grads["objective"].copy()
+    for name in problem.limits:
+        pi = result.multipliers[name]
+        assert pi >= 0.0
+        if name not in result.active_limits:
+            assert pi == 0.0  # complementarity: an inactive limit has no multiplier
+        residual -= pi * grads[name]
+    span = np.asarray(problem.upper) - np.asarray(problem.lower)
+    scaled = residual * span / abs(result.objective)
+    for i, name in enumerate(fwd.VARIABLES):
+        if span[i] == 0:
+            continue
+        if f"{name} upper" in result.active_bounds:
+            assert scaled[i] >= -1e-5           # the objective would rise beyond the upper bound
+        elif f"{name} lower" in result.active_bounds:
+            assert scaled[i] <= 1e-5
+        else:
+            assert abs(scaled[i]) <= 1e-5, (name, scaled)
+    assert result.kkt["stationarity"] <= OPTIONS.kkt_tolerance
+    assert result.kkt["feasibility"] <= OPTIONS.feasibility_tolerance
+    assert result.kkt["complementarity"] <= OPTIONS.kkt_tolerance
+
+
+def test_mass_multiplier_is_the_value_of_one_more_kg():
+    base = solved(str(MAIN_PROBLEM))
+    problem = base.problem
+    delta = 0.05
+    up = fwd.optimize(problem.replace(limits=dict(problem.limits, wheel_mass=30.0 + delta)), OPTIONS)
+    down = fwd.optimize(problem.replace(limits=dict(problem.limits, wheel_mass=30.0 - delta)), OPTIONS)
+    slope = (up.objective - down.objective) / (2 * delta)
+    assert base.multipliers["wheel_mass"] == pytest.approx(slope, rel=0.01)
+    sentence = [s for s in base.multiplier_sentences if s.startswith("one more kg of wheel mass")]
+    assert sentence and "N of drawbar pull" in sentence[0]
+
+
+def test_returns_best_feasible_start_and_report():
+    result = solved(str(MAIN_PROBLEM))
+    assert len(result.starts) == OPTIONS.starts
+    feasible = [s["objective"] for s in result.starts if s["feasible"]]
+    assert result.objective == pytest.approx(max(feasible), rel=1e-12)
+    assert result.evaluations > 0 and result.iterations >= 1
+    assert result.path.shape[1] == 3 and len(result.path) >= 2
+    data = json.loads(result.to_json())
+    for key in REQUIRED_JSON:
+        assert key in data
+    assert data["active_limits"] == ["wheel_mass", "sinkage"]
+    table = result.table()
+    for word in ("diameter", "width", "lam", "wheel_mass", "one more kg of wheel mass", "KKT"):
+        assert word in table
+
+
+def test_progress_callback():
+    seen = []
+    problem = solved(str(DATA / "no_active_limit.toml")).problem
+    fwd.optimize(problem, OPTIONS, progress=seen.append)
+    phases = {info["phase"] for info in seen}
+    assert {"start", "augmented Lagrangian"} <= phases
+    assert all(np.isfinite(info["objective"]) or info["phase"] == "phase 1" for info in seen)
+
+
+# ----------------------------------------------------------------------------- infeasible
+
+def test_infeasible_single_limit_report():
+    result = fwd.optimize(fwd.load_problem(DATA / "infeasible_mass.toml"), OPTIONS)
+    assert result.status == "infeasible" and not result.feasible
+    assert [c["limits"] for c in result.conflicts] == [["wheel_mass"]]
+    lightest = 5.0 + 23.6 * math.pi * 0.8 * 0.6 * 0.2 + 3.0 * math.pi * 0.8
+    assert result.wheel_mass == pytest.approx(lightest, rel=1e-6)   # the least-violating design
+    assert np.allclose(result.design, [0.8, 0.2, 0.6], atol=1e-6)
+    assert "wheel_mass <= 15 kg" in result.message and f"{lightest:.4g}" in result.message
+    assert "torque" not in " ".join(" ".join(c["limits"]) for c in result.conflicts)
+    assert json.loads(result.to_json())["feasible"] is False
+
+
+def test_infeasible_pair_of_limits_report():
+    result = fwd.optimize(fwd.load_problem(DATA / "conflicting_limits.toml"), OPTIONS)
+    assert result.status == "infeasible"
+    assert [c["limits"] for c in result.conflicts] == [["wheel_mass", "sinkage"]]
+    assert "wheel_mass <= 24 kg and sinkage <= 0.035 m" in result.message
+    assert "cannot be met together" in result.table()
+    # Each limit alone is reachable: the optimiser with one of them dropped finds a design.
+    problem = result.problem
+    for name in ("wheel_mass", "sinkage"):
+        limits = {k: v for k, v in problem.limits.items() if k != name}
+        assert fwd.optimize(problem.replace(limits=limits), OPTIONS).feasible
+
+
+def test_no_valid_design_report():
+    result = fwd.optimize(fwd.load_problem(DATA / "no_valid_design.toml"), OPTIONS)
+    assert result.status == "no valid design" and not result.feasible
+    assert "no static equilibrium" in result.message
+    json.loads(result.to_json())
+
+
+# ----------------------------------------------------------------------------- script
+
+def test_size_wheel_script(smoke_process):
+    proc, out = smoke_process["proc"], smoke_process["out"]
+    stdout, stderr = proc.communicate(timeout=600)
+    assert proc.returncode == 0, stderr[-3000:]
+    assert "Traceback" not in stderr
+    assert "status: optimal" in stdout and "timings: compile" in stdout
+    data = json.loads((out / "smoke.json").read_text())
+    for key in REQUIRED_JSON:
+        assert key in data
+    assert data["feasible"] is True
+    assert data["lam"] == 0.8
+    assert data["per_slip"]["slip"] == [0.1, 0.2]
+    assert data["objective"] == pytest.approx(np.mean(data["per_slip"]["drawbar_pull"]), rel=1e-12)
+    assert data["wheel_mass"] <= 30.0 * (1 + 1e-6)
+    assert (out / "smoke.png").stat().st_size > 10_000
+
+
+def test_size_wheel_script_bad_file(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(BASE.replace("wheel_mass = 30.0", "mass = 30.0"))
+    proc = subprocess.run([sys.executable, str(SCRIPT), str(bad), "--no-plot"], capture_output=True, text=True,
+                          env=dict(os.environ, PYTHONPATH=str(ROOT)), cwd=ROOT, timeout=300)
+    assert proc.returncode == 2
+    assert "Traceback" not in proc.stderr
+    assert str(bad) in proc.stderr and "'mass'" in proc.stderr
