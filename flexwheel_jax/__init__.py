@@ -4,7 +4,7 @@ The library never enables float64 on import; call
 ``jax.config.update("jax_enable_x64", True)`` for the full-accuracy (1e-8) model.
 """
 
-from . import status
+from . import design, status
 from .params import JLU_M1, REFERENCE_WHEEL, Soil, Wheel, validate_inputs
 from .quadrature import DEFAULT_NODES
 from .roots import RootInfo, increasing_root
@@ -21,10 +21,23 @@ from .traction import (
     tread_thrust,
 )
 
+from .calibrate import CalibrationResult, calibrate
+from .sensitivity import MonteCarloSummary, Sensitivity, elasticities, monte_carlo
+from .sweep import Sweep, sweep
+
 __version__ = "0.1.0"
 
 __all__ = [
+    "CalibrationResult",
     "DEFAULT_NODES",
+    "MonteCarloSummary",
+    "Sensitivity",
+    "Sweep",
+    "calibrate",
+    "design",
+    "elasticities",
+    "monte_carlo",
+    "sweep",
     "JLU_M1",
     "REFERENCE_WHEEL",
     "RootInfo",

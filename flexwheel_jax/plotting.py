@@ -1,0 +1,220 @@
+"""Figure and output helpers shared by the scripts in experiments/ and optimize/.
+
+Imported only by scripts, never by the physics modules (params, static, contact, traction)
+nor by the drivers (sweep, design, ...). Importing it selects matplotlib's non-interactive
+"Agg" backend, so scripts run headless.
+
+Quantities are stored in SI units (m, N, N·m, rad) and *displayed* in the units of
+`QUANTITIES` (e.g. sinkage in mm, angles in degrees); CSV columns carry SI units in their
+names (`sinkage_m`, `drawbar_pull_N`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+from pathlib import Path
+from typing import Iterable, Mapping, NamedTuple, Sequence
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+__all__ = [
+    "Quantity",
+    "QUANTITIES",
+    "DEFAULT_OUT",
+    "label",
+    "display",
+    "column_name",
+    "script_parser",
+    "output_dir",
+    "write_csv",
+    "figure",
+    "save_figure",
+    "masked",
+    "plot_curves",
+    "contour_map",
+    "plt",
+]
+
+#: Default output directory of the experiment scripts (git-ignored).
+DEFAULT_OUT = Path(__file__).resolve().parents[1] / "experiments" / "out"
+
+
+class Quantity(NamedTuple):
+    """How a named quantity is shown: symbol, display unit, SI unit, factor SI -> display."""
+
+    title: str
+    unit: str
+    si_unit: str
+    scale: float = 1.0
+
+
+QUANTITIES: dict[str, Quantity] = {
+    # Traction outputs
+    "sinkage": Quantity("Sinkage z'", "mm", "m", 1e3),
+    "entry_angle": Quantity("Entry angle θ1", "deg", "rad", 180.0 / np.pi),
+    "exit_angle": Quantity("Exit angle θ2", "deg", "rad", 180.0 / np.pi),
+    "flat_angle": Quantity("Flat half-angle θc", "deg", "rad", 180.0 / np.pi),
+    "deformation": Quantity("Deformation δ", "mm", "m", 1e3),
+    "thrust": Quantity("Thrust H", "N", "N"),
+    "tread_thrust": Quantity("Tread thrust F_p", "N", "N"),
+    "compaction_resistance": Quantity("Compaction resistance R_c", "N", "N"),
+    "bulldozing_resistance": Quantity("Bulldozing resistance R_b", "N", "N"),
+    "drawbar_pull": Quantity("Drawbar pull DP", "N", "N"),
+    "torque": Quantity("Driving torque T", "N·m", "Nm"),
+    "vertical_force": Quantity("Vertical force F_z", "N", "N"),
+    "status": Quantity("Status flags", "-", "flags"),
+    # Inputs
+    "slip": Quantity("Slip ratio i", "-", "-"),
+    "load": Quantity("Load W", "N", "N"),
+    "diameter": Quantity("Diameter D", "m", "m"),
+    "width": Quantity("Width B", "m", "m"),
+    "lam": Quantity("Equivalent-width coefficient λ", "-", "-"),
+    "k1": Quantity("Stiffness k1", "kN/m", "N/m", 1e-3),
+    "k2": Quantity("Stiffness k2", "kN/m²", "N/m2", 1e-3),
+    "lug_height": Quantity("Lug height h_b", "mm", "m", 1e3),
+    "rebound": Quantity("Rebound ratio ρ", "-", "-"),
+    "n": Quantity("Sinkage exponent n", "-", "-"),
+    "kc": Quantity("Cohesive modulus k_c", "kN/m^(n+1)", "N/m^(n+1)", 1e-3),
+    "kphi": Quantity("Frictional modulus k_φ", "kN/m^(n+2)", "N/m^(n+2)", 1e-3),
+    "c": Quantity("Cohesion c", "kPa", "Pa", 1e-3),
+    "phi": Quantity("Friction angle φ", "deg", "rad", 180.0 / np.pi),
+    "K": Quantity("Shear modulus K", "mm", "m", 1e3),
+    "density": Quantity("Density ρ_s", "kg/m³", "kg/m3"),
+    "gravity": Quantity("Gravity g", "m/s²", "m/s2"),
+}
+
+
+def _quantity(name: str) -> Quantity:
+    return QUANTITIES.get(name, Quantity(name, "-", "-"))
+
+
+def label(name: str) -> str:
+    """Axis label with display unit, e.g. "Sinkage z' (mm)"."""
+    q = _quantity(name)
+    return f"{q.title} ({q.unit})"
+
+
+def display(name: str, values) -> np.ndarray:
+    """SI values converted to the display unit of `name`."""
+    return np.asarray(values, float) * _quantity(name).scale
+
+
+def column_name(name: str) -> str:
+    """CSV column name with its SI unit, e.g. "drawbar_pull_N" (dimensionless: just the name)."""
+    unit = _quantity(name).si_unit
+    if unit in ("-", "flags"):
+        return name
+    return f"{name}_{unit.replace('^', '').replace('/', 'per').replace('(', '').replace(')', '')}"
+
+
+def script_parser(description: str, epilog: str | None = None) -> argparse.ArgumentParser:
+    """An argument parser with the options every experiment script shares: --out and --quick."""
+    parser = argparse.ArgumentParser(description=description, epilog=epilog,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--out", type=Path, default=DEFAULT_OUT,
+                        help="output directory (default: experiments/out/, created if missing)")
+    parser.add_argument("--quick", action="store_true",
+                        help="small grid for smoke tests (same outputs, coarser)")
+    return parser
+
+
+def output_dir(path: Path | str) -> Path:
+    """Create the output directory (and parents) and return it."""
+    path = Path(path)
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def write_csv(path: Path | str, columns: Mapping[str, Sequence], valid: Sequence[bool] | None = None,
+              keep: Iterable[str] = ()) -> Path:
+    """Write equal-length columns to a CSV file with a header row.
+
+    Where `valid` is False, every numeric column except those in `keep` (and `status`) is
+    left empty, so placeholder numbers of invalid model points never reach the file.
+    Floats are written with 10 significant digits.
+    """
+    names = list(columns)
+    data = [np.asarray(columns[n]) for n in names]
+    rows = len(data[0]) if data else 0
+    if any(len(d) != rows for d in data):
+        raise ValueError("write_csv: columns differ in length")
+    mask = np.ones(rows, bool) if valid is None else np.asarray(valid, bool)
+    keep = set(keep) | {"status"}
+    path = Path(path)
+    with path.open("w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(names)
+        for r in range(rows):
+            row = []
+            for name, column in zip(names, data):
+                value = column[r]
+                if not mask[r] and name not in keep:
+                    row.append("")
+                elif isinstance(value, (float, np.floating)):
+                    row.append(f"{value:.10g}")
+                else:
+                    row.append(str(value))
+            writer.writerow(row)
+    return path
+
+
+def figure(rows: int, cols: int, size: tuple[float, float]):
+    """(fig, axes) with a constrained layout (room for a suptitle and colour bars); axes is 2-D."""
+    return plt.subplots(rows, cols, figsize=size, layout="constrained", squeeze=False)
+
+
+def save_figure(fig, path: Path | str, dpi: int = 130) -> Path:
+    """Lay out (unless the figure has a layout engine), save (format by suffix) and close a figure."""
+    path = Path(path)
+    if fig.get_layout_engine() is None:
+        fig.tight_layout()
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+    return path
+
+
+def masked(values, valid) -> np.ma.MaskedArray:
+    """Values with invalid model points masked (they are drawn as gaps, not as numbers)."""
+    return np.ma.masked_array(np.asarray(values, float), mask=~np.asarray(valid, bool))
+
+
+def plot_curves(ax, x_name: str, x, curves: Mapping[str, tuple], y_name: str, title: str | None = None,
+                legend_title: str | None = None, styles: Mapping[str, dict] | None = None) -> None:
+    """A family of curves y(x) on one axes, in display units, invalid points as gaps.
+
+    Args:
+        ax: matplotlib axes.
+        x_name, y_name: quantity names (for labels and unit conversion).
+        x: SI values of the abscissa.
+        curves: legend label -> (y SI values, valid mask).
+        styles: optional legend label -> extra `ax.plot` keyword arguments.
+    """
+    for name, (y, valid) in curves.items():
+        ax.plot(display(x_name, x), masked(display(y_name, y), valid), label=name,
+                **(styles or {}).get(name, {}))
+    ax.set_xlabel(label(x_name))
+    ax.set_ylabel(label(y_name))
+    if title:
+        ax.set_title(title)
+    ax.grid(True, alpha=0.3)
+    ax.legend(title=legend_title, fontsize="small", title_fontsize="small")
+
+
+def contour_map(ax, x_name: str, x, y_name: str, y, z_name: str, z, valid, title: str | None = None,
+                levels: int = 15, cmap: str = "viridis") -> None:
+    """Filled contour map z(x, y) with z indexed [x, y], in display units, with a colour bar."""
+    xx, yy = np.meshgrid(display(x_name, x), display(y_name, y), indexing="ij")
+    zz = masked(display(z_name, z), valid)
+    filled = ax.contourf(xx, yy, zz, levels=levels, cmap=cmap)
+    ax.contour(xx, yy, zz, levels=filled.levels, colors="k", linewidths=0.3, alpha=0.5)
+    bar = ax.figure.colorbar(filled, ax=ax)
+    bar.set_label(label(z_name))
+    ax.set_xlabel(label(x_name))
+    ax.set_ylabel(label(y_name))
+    if title:
+        ax.set_title(title)

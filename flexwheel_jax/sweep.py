@@ -1,0 +1,484 @@
+"""Labelled traction grids: `sweep` evaluates the model on the Cartesian product of 1-D axes.
+
+    result = fw.sweep(wheel, soil, 3750.0, slip=np.linspace(0, 0.8, 64),
+                      width=np.linspace(0.2, 0.5, 64), diameter=np.linspace(0.8, 1.2, 64))
+    result.drawbar_pull            # (64, 64, 64) array, axes in keyword order (slip, width, diameter)
+    result.axis_names              # ("slip", "width", "diameter")
+    result.axes["width"]           # the width values (m)
+
+Any float field of `Wheel` (diameter, width, lam, k1, k2, lug_height, rebound) or `Soil`
+(n, kc, kphi, c, phi, K, density, gravity), plus `load` (N) and `slip` (-), may be an axis
+(a 1-D array) or a fixed override (a scalar). Fields not named keep the values in `wheel`,
+`soil` and `load`. SI units throughout, as in `Wheel`/`Soil`.
+
+How it is computed
+------------------
+The points are laid out internally as (geometry..., slip), where "geometry" is every swept
+or fixed input except slip (the static balance depends on all of them, Eq. 1-11, and not on
+slip). The flattened point axis is padded to a multiple of the device count and split into
+one contiguous block per device (`jax.shard_map` over a 1-D `Mesh` with axis "points";
+inputs are replicated, outputs carry `NamedSharding(mesh, P("points"))`). Each device
+
+1. solves the static balance once for each geometry its block touches (`solve_static`,
+   at most one geometry per device is solved twice, on a block boundary), and
+2. evaluates `traction_from_static` for its points, reusing those static states for every
+   slip.
+
+Both stages run in batches inside one `jit` (`jax.lax.map` with `batch_size`): the traction
+stage in batches of `chunk_size` points (default 1024), the stages with a per-point root
+iteration (the static balance; the "equilibrium" traction) in batches of at most
+`ITERATION_BATCH` = 128, because a vmapped iteration runs until its slowest lane converges.
+Batches are equal-sized (the block is padded by < 1 point per batch), so there is one loop
+body to compile. The working memory is therefore bounded independently of the grid size:
+
+    per device, float64, 32 nodes (XLA temporaries, `compiled.memory_analysis()`):
+        ~2 MB + 2 kB * chunk_size + 250 B * (geometries in the device's block)
+        (4.4 MB for the 64^3 slip x width x diameter grid at the default chunk_size;
+        18 MB at chunk_size = 8192; the equilibrium model stays at ~3.5 MB)
+    plus the outputs: 13 arrays, 100 B per point on the devices, copied once to the host
+        (another 100 B per point): 26 MB each for 64^3 points.
+
+Validity: `sweep` validates its inputs eagerly: a name that is not a Wheel/Soil field,
+`load` or `slip`, an axis that is not a non-empty 1-D array, or (with `check=True`, the
+default) a value outside its valid range (the ranges and messages of
+`flexwheel_jax.params.validate_inputs`) raises `ValueError`. Points the model cannot
+represent (no static equilibrium, soil above the axle, ...) are NOT raised: they are
+flagged per point in `result.status` (bit flags of `flexwheel_jax.status`, 0 = valid;
+`result.valid` is the boolean mask) and their numbers are finite placeholders to be masked
+out. With `check=False` out-of-range values are flagged too (`status.INVALID_INPUT`).
+
+Devices and launch
+------------------
+The work is spread over `jax.devices()` (all devices of all processes):
+
+* one CPU: nothing to do. To use several cores as separate devices, start Python with
+  `JAX_NUM_CPU_DEVICES=2` (or `XLA_FLAGS=--xla_force_host_platform_device_count=2`);
+* one or several GPUs: nothing to do, every visible GPU is used;
+* several hosts: start the same script on every host, and call
+  `jax.distributed.initialize(coordinator_address="host0:1234", num_processes=N,
+  process_id=i)` (on SLURM/TPU/Kubernetes clusters `jax.distributed.initialize()` with no
+  arguments) before the first JAX call; every process calls `sweep` with the same
+  arguments and receives the full result (the shards are gathered with
+  `jax.experimental.multihost_utils.process_allgather`).
+
+`sweep` is an eager driver (it validates and returns host NumPy arrays); to differentiate
+through the model, apply `jax.grad`/`jax.vmap` to `flexwheel_jax.traction_point`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, NamedSharding
+from jax.sharding import PartitionSpec as P
+from jaxtyping import ArrayLike
+
+from . import status as st
+from .params import (JLU_M1, OPERATING_RANGES, REFERENCE_WHEEL, SOIL_RANGES, WHEEL_RANGES, Soil, Wheel,
+                     canonicalize, validate_inputs)
+from .quadrature import DEFAULT_NODES
+from .static import solve_static
+from .traction import SINKAGE_MODELS, Traction, traction_from_static
+
+__all__ = ["Sweep", "sweep", "AXIS_NAMES", "TRACTION_FIELDS", "DEFAULT_CHUNK_SIZE", "ITERATION_BATCH"]
+
+WHEEL_FIELDS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(Wheel) if f.name != "rigid")
+SOIL_FIELDS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(Soil))
+#: Every name `sweep` accepts as an axis or fixed override.
+AXIS_NAMES: tuple[str, ...] = WHEEL_FIELDS + SOIL_FIELDS + ("load", "slip")
+#: Points per device per chunk (bounds the working memory; see the module docstring).
+DEFAULT_CHUNK_SIZE = 1024
+#: Batch size of the stages with a per-point root iteration (the static balance, and the
+#: traction of the "equilibrium" model): a vmapped while loop runs until its slowest lane
+#: has converged, so smaller batches waste fewer steps. Measured on 2 CPU cores: 64-256
+#: is best (the equilibrium 64^3 sweep costs half the CPU time it does in batches of 8192).
+ITERATION_BATCH = 128
+TRACTION_FIELDS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(Traction))
+_MESH_AXIS = "points"
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Sweep:
+    """A labelled grid of traction results.
+
+    Attributes:
+        traction: a `Traction` whose arrays (host NumPy) have one axis per swept name, in the
+            order the axes were given (`axis_names`).
+        axes: axis name -> 1-D NumPy array of its values (SI units), in axis order.
+        fixed: name -> scalar value of every input that was not swept (wheel and soil
+            fields, load, and slip when it was fixed).
+        sinkage_model: "lyasko" or "equilibrium".
+        rigid: True for the rigid-rim baseline.
+        device_count: the number of devices the points were split over.
+
+    Every `Traction` field is also an attribute (`result.drawbar_pull`, `result.sinkage`,
+    `result.status`, ...), as is `valid` (status == 0).
+    """
+
+    traction: Traction
+    axes: dict[str, np.ndarray]
+    fixed: dict[str, float]
+    sinkage_model: str
+    rigid: bool
+    device_count: int
+
+    @property
+    def axis_names(self) -> tuple[str, ...]:
+        """Names of the axes, in order."""
+        return tuple(self.axes)
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        """Grid shape, one entry per axis."""
+        return tuple(len(v) for v in self.axes.values())
+
+    @property
+    def valid(self) -> np.ndarray:
+        """True where the model represents the point (status == 0)."""
+        return np.asarray(self.traction.status) == 0
+
+    def axis(self, name: str) -> int:
+        """Position of the axis called `name`."""
+        try:
+            return self.axis_names.index(name)
+        except ValueError:
+            raise KeyError(f"{name!r} is not an axis of this sweep {self.axis_names}") from None
+
+    def __repr__(self) -> str:
+        grid = " x ".join(f"{name}[{len(values)}]" for name, values in self.axes.items()) or "()"
+        return (f"Sweep({grid}, sinkage_model={self.sinkage_model!r}, rigid={self.rigid}, "
+                f"valid={int(self.valid.sum())}/{self.valid.size}, devices={self.device_count})")
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """Flat columns, one row per grid point (C order): the axis values, then every Traction field."""
+        grids = np.meshgrid(*self.axes.values(), indexing="ij") if self.axes else []
+        out = {name: np.ravel(g) for name, g in zip(self.axes, grids)}
+        for name in TRACTION_FIELDS:
+            out[name] = np.ravel(getattr(self.traction, name))
+        return out
+
+
+def _traction_property(name: str):
+    def get(self):
+        return getattr(self.traction, name)
+
+    get.__doc__ = f"`Traction.{name}` over the grid (see `Traction`)."
+    return property(get)
+
+
+for _name in TRACTION_FIELDS:
+    setattr(Sweep, _name, _traction_property(_name))
+del _name
+
+
+@dataclasses.dataclass(frozen=True)
+class _Plan:
+    """Static (hashable) description of one compiled sweep."""
+
+    geometry_axes: tuple[str, ...]    # swept non-slip names, in the requested order
+    geometry_shape: tuple[int, ...]
+    slip_count: int                   # length of the slip axis (1 when slip is fixed)
+    rigid: bool
+    sinkage_model: str
+    nodes: int
+    chunk: int                        # points per traction batch (divides per_device)
+    per_device: int                   # points per device (padded)
+    static_chunk: int                 # geometries per static batch (divides geometries_per_device)
+    geometries_per_device: int        # static solves per device (padded)
+
+    @property
+    def geometry_count(self) -> int:
+        return math.prod(self.geometry_shape)
+
+    @property
+    def point_count(self) -> int:
+        return self.geometry_count * self.slip_count
+
+
+def _split(count: int, chunk: int) -> tuple[int, int]:
+    """(batch, padded count): the fewest equal batches of at most `chunk` covering `count`."""
+    batches = -(-count // chunk)
+    batch = -(-count // batches)
+    return batch, batches * batch
+
+
+_REFERENCE = ({f: getattr(REFERENCE_WHEEL, f) for f in WHEEL_FIELDS}
+              | {f: getattr(JLU_M1, f) for f in SOIL_FIELDS} | {"load": 4000.0})
+_RANGES = WHEEL_RANGES | SOIL_RANGES | {"load": OPERATING_RANGES["load"]}
+
+
+def _in_range(x, rng):
+    lo, hi, lo_in, hi_in, _ = rng
+    above = (x >= lo) if lo_in else (x > lo)
+    below = (x <= hi) if hi_in else (x < hi)
+    return jnp.isfinite(x) & above & below
+
+
+def _slip_in_range(slip):
+    return _in_range(slip, OPERATING_RANGES["slip"])
+
+
+def _safe_fixed(base: dict) -> dict:
+    """Fixed (unswept) inputs, each replaced by its reference value when out of its range."""
+    return {name: jnp.where(_in_range(value, _RANGES[name]), value, jnp.asarray(_REFERENCE[name], value.dtype))
+            for name, value in base.items() if name in _RANGES}
+
+
+def _device_block(plan: _Plan, base: dict, geometry_values: tuple, slip_values):
+    """Per-device work: the block of `plan.per_device` consecutive flat points of this device."""
+    start = jax.lax.axis_index(_MESH_AXIS).astype(jnp.int32) * plan.per_device
+    slip_count, geometry_count = plan.slip_count, plan.geometry_count
+
+    # Stage 1: static balance for the geometries this block touches.
+    first = start // slip_count
+    geometry = jnp.minimum(first + jnp.arange(plan.geometries_per_device, dtype=jnp.int32),
+                           geometry_count - 1)
+    indices, rest = [], geometry
+    for length in reversed(plan.geometry_shape):
+        indices.append(rest % length)
+        rest = rest // length
+    indices = indices[::-1]
+    inputs = {name: values[index] for name, values, index in zip(plan.geometry_axes, geometry_values, indices)}
+
+    def static_point(item):
+        _, x = item  # the geometry index rides along so the map has something to scan over
+        v = {**base, **x}
+        wheel = Wheel(**{f: v[f] for f in WHEEL_FIELDS}, rigid=plan.rigid)
+        soil = Soil(**{f: v[f] for f in SOIL_FIELDS})
+        wheel, soil, load, _, ok = canonicalize(wheel, soil, v["load"])
+        return wheel, soil, load, solve_static(wheel, soil, load, plan.nodes), ok
+
+    states = jax.lax.map(static_point, (geometry, inputs), batch_size=plan.static_chunk)
+
+    # Stage 2: traction at every (geometry, slip) point of the block.
+    point = jnp.minimum(start + jnp.arange(plan.per_device, dtype=jnp.int32), plan.point_count - 1)
+    local_geometry = point // slip_count - first
+    slip_index = point % slip_count
+
+    # Inputs that are not swept enter the traction stage unbatched (the same scalar for every
+    # point), so per-point work that depends only on them -- the quadrature weights of the
+    # soil exponent n, the friction factors of phi -- is done once per chunk, not per point.
+    # On valid points they equal the canonical per-geometry values bit for bit; on invalid
+    # points (placeholders) out-of-range fixed values are replaced by the reference ones.
+    fixed = _safe_fixed(base)
+
+    def traction_point(x):
+        g, s = x
+        wheel, soil, load, static, ok = jax.tree_util.tree_map(lambda a: a[g], states)
+        wheel = wheel.replace(**{f: fixed[f] for f in WHEEL_FIELDS if f in fixed})
+        soil = soil.replace(**{f: fixed[f] for f in SOIL_FIELDS if f in fixed})
+        load = fixed.get("load", load)
+        slip = slip_values[s]
+        ok = ok & _slip_in_range(slip)
+        slip = jnp.where(ok, slip, jnp.asarray(0.2, slip.dtype))
+        result = traction_from_static(static, wheel, soil, load, slip, plan.sinkage_model, plan.nodes)
+        flag = jnp.where(ok, 0, st.INVALID_INPUT).astype(jnp.int32)
+        return dataclasses.replace(result, status=result.status | flag)
+
+    return jax.lax.map(traction_point, (local_geometry, slip_index), batch_size=plan.chunk)
+
+
+@functools.lru_cache(maxsize=64)
+def _compiled(plan: _Plan, mesh: Mesh):
+    """The jitted, sharded evaluation for one plan (cached: one compile per plan)."""
+    block = jax.shard_map(functools.partial(_device_block, plan), mesh=mesh,
+                          in_specs=(P(), P(), P()), out_specs=P(_MESH_AXIS), check_vma=False)
+    return jax.jit(block, out_shardings=NamedSharding(mesh, P(_MESH_AXIS)))
+
+
+@functools.lru_cache(maxsize=8)
+def _mesh(devices: tuple) -> Mesh:
+    return Mesh(np.array(devices, dtype=object), (_MESH_AXIS,))
+
+
+def _replicated(value: np.ndarray, mesh: Mesh):
+    """A global, replicated jax.Array of a host value (works across processes)."""
+    sharding = NamedSharding(mesh, P())
+    return jax.make_array_from_callback(value.shape, sharding, lambda index: value[index])
+
+
+def _to_host(x) -> np.ndarray:
+    if getattr(x, "is_fully_addressable", True):
+        return np.asarray(x)
+    from jax.experimental import multihost_utils
+
+    return np.asarray(multihost_utils.process_allgather(x, tiled=True))
+
+
+def _float_dtype(values) -> np.dtype:
+    dtypes = [np.asarray(v).dtype for v in values]
+    floats = [d for d in dtypes if np.issubdtype(d, np.floating)]
+    dtype = np.result_type(*floats) if floats else np.dtype(float)
+    # float64 only when x64 is enabled; float32 (or float16, bfloat16 inputs) otherwise.
+    return np.dtype(jax.dtypes.canonicalize_dtype(np.promote_types(dtype, np.float32)))
+
+
+def _validate(base: dict, swept: dict, rigid: bool) -> None:
+    """Range checks with `validate_inputs` semantics over every value of every axis.
+
+    The valid ranges are intervals, so each axis is checked at its extremes (min and max;
+    NaN propagates into both), each placed on its own dimension: the cross-field conditions
+    (Bekker modulus kc/(lam B) + kphi > 0; k1 or k2 > 0) then see every extreme combination,
+    which is where they fail first.
+    """
+    names = list(swept)
+
+    def values(name):
+        if name not in swept:
+            return np.asarray(base[name], float)
+        v = np.asarray(swept[name], float)
+        i = names.index(name)
+        return np.array([v.min(), v.max()]).reshape((1,) * i + (2,) + (1,) * (len(names) - i - 1))
+
+    wheel = Wheel(**{f: values(f) for f in WHEEL_FIELDS}, rigid=rigid)
+    soil = Soil(**{f: values(f) for f in SOIL_FIELDS})
+    try:
+        validate_inputs(wheel, soil, values("load"), values("slip"))
+    except ValueError as err:
+        raise ValueError(f"sweep: {err}") from None
+
+
+@dataclasses.dataclass(frozen=True)
+class _Prepared:
+    plan: _Plan
+    mesh: Mesh
+    args: tuple                       # (base, geometry values, slip values), replicated jax.Arrays
+    swept: dict[str, np.ndarray]
+    fixed: dict[str, float]
+
+
+def _prepare(wheel: Wheel, soil: Soil, load, axes: dict, sinkage_model: str, nodes: int,
+             chunk_size: int | None, check: bool) -> _Prepared:
+    """Validate the call eagerly and build the plan and the device inputs."""
+    if sinkage_model not in SINKAGE_MODELS:
+        raise ValueError(f"sinkage_model = {sinkage_model!r} is not one of {SINKAGE_MODELS}")
+    if not isinstance(wheel, Wheel) or not isinstance(soil, Soil):
+        raise ValueError("sweep(wheel, soil, load, ...): wheel must be a Wheel and soil a Soil")
+    unknown = [name for name in axes if name not in AXIS_NAMES]
+    if unknown:
+        hint = " (rigid is static: sweep the flexible and rigid wheels separately)" if "rigid" in unknown else ""
+        raise ValueError(f"sweep: {', '.join(map(repr, unknown))} is not a sweepable name{hint}; "
+                         f"valid names are {', '.join(AXIS_NAMES)}")
+    if load is not None:
+        if "load" in axes:
+            raise ValueError("sweep: load given both positionally and as a keyword")
+        if np.ndim(load) != 0:
+            raise ValueError("sweep: a positional load must be a scalar; to sweep the load pass "
+                             "load=[...] as a keyword, at the position of its axis")
+        axes = {"load": load, **axes}
+    if "load" not in axes:
+        raise ValueError("sweep: the load (N) is required, positionally or as load=[...]")
+    if "slip" not in axes:
+        raise ValueError("sweep: slip is required (a 1-D array of slips for an axis, or a scalar)")
+
+    base_values = {f: getattr(wheel, f) for f in WHEEL_FIELDS} | {f: getattr(soil, f) for f in SOIL_FIELDS}
+    swept: dict[str, np.ndarray] = {}
+    for name, value in axes.items():
+        arr = np.asarray(value)
+        if not (np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)):
+            raise ValueError(f"sweep: {name} must be real numbers, got dtype {arr.dtype}")
+        if arr.ndim == 0:
+            base_values[name] = arr
+        elif arr.ndim == 1:
+            if arr.size == 0:
+                raise ValueError(f"sweep: axis {name!r} is empty")
+            swept[name] = arr
+        else:
+            raise ValueError(f"sweep: axis {name!r} must be 1-D (or a scalar), got shape {arr.shape}")
+    for name, value in base_values.items():
+        if isinstance(value, jax.core.Tracer):
+            raise ValueError("sweep is an eager driver and cannot be traced; "
+                             "use jax.vmap(flexwheel_jax.traction_point) under jit/grad")
+        if np.ndim(value) != 0:
+            raise ValueError(f"sweep: the {name} of the given wheel/soil must be a scalar "
+                             f"(shape {np.shape(value)}); sweep it as an axis instead")
+    dtype = _float_dtype(list(base_values.values()) + list(swept.values()))
+    base_np = {name: np.asarray(value, dtype) for name, value in base_values.items() if name not in swept}
+    swept = {name: np.asarray(value, dtype) for name, value in swept.items()}
+    if check:
+        _validate(base_np, swept, wheel.rigid)
+
+    devices = tuple(jax.devices())
+    geometry_axes = tuple(name for name in swept if name != "slip")
+    geometry_shape = tuple(len(swept[name]) for name in geometry_axes)
+    slip_values = swept["slip"] if "slip" in swept else base_np.pop("slip").reshape(1)
+    slip_count = len(slip_values)
+    point_count = math.prod(geometry_shape) * slip_count
+    if point_count >= 2**31:
+        raise ValueError(f"sweep: {point_count} points exceed 2^31 - 1; split the grid")
+    chunk = DEFAULT_CHUNK_SIZE if chunk_size is None else int(chunk_size)
+    if chunk < 1:
+        raise ValueError(f"sweep: chunk_size = {chunk_size} must be >= 1")
+    # Equal batches (no remainder batch: one loop body to compile); padding < one per batch.
+    batch = min(chunk, ITERATION_BATCH) if sinkage_model == "equilibrium" else chunk
+    batch, per_device = _split(-(-point_count // len(devices)), batch)
+    geometry_count = math.prod(geometry_shape)
+    static_batch, static_count = _split(min(geometry_count, (per_device - 1) // slip_count + 2),
+                                        min(chunk, ITERATION_BATCH))
+    plan = _Plan(geometry_axes=geometry_axes, geometry_shape=geometry_shape, slip_count=slip_count,
+                 rigid=bool(wheel.rigid), sinkage_model=sinkage_model, nodes=int(nodes),
+                 chunk=batch, per_device=per_device, static_chunk=static_batch,
+                 geometries_per_device=static_count)
+    mesh = _mesh(devices)
+    args = ({name: _replicated(value, mesh) for name, value in base_np.items()},
+            tuple(_replicated(swept[name], mesh) for name in geometry_axes),
+            _replicated(slip_values, mesh))
+    fixed = {name: float(value) for name, value in base_np.items()}
+    if "slip" not in swept:
+        fixed["slip"] = float(slip_values[0])
+    return _Prepared(plan=plan, mesh=mesh, args=args, swept=swept, fixed=fixed)
+
+
+def _run(prepared: _Prepared) -> Traction:
+    """The flat, padded device outputs (leaves of shape (devices * per_device,), sharded)."""
+    return _compiled(prepared.plan, prepared.mesh)(*prepared.args)
+
+
+def sweep(wheel: Wheel, soil: Soil, load: ArrayLike | None = None, /, *,
+          sinkage_model: str = "lyasko", nodes: int = DEFAULT_NODES,
+          chunk_size: int | None = None, check: bool = True, **axes: ArrayLike) -> Sweep:
+    """Traction on the grid spanned by 1-D axes of Wheel/Soil fields, load and slip.
+
+    Args:
+        wheel: the wheel; its fields are the values of every wheel input not swept
+            (`rigid=True` for the rigid-rim baseline; `rigid` itself cannot be swept).
+        soil: the soil; likewise.
+        load: vertical wheel load W (N), a scalar. To sweep the load, pass it as a keyword
+            (`load=[...]`) at the position its axis should take.
+        sinkage_model: "lyasko" (Eq. 12) or "equilibrium" (F_z = W).
+        nodes: quadrature nodes per contact arc.
+        chunk_size: points per device per batch (default `DEFAULT_CHUNK_SIZE` = 1024); bounds
+            the working memory to ~2 MB + 2 kB * chunk_size per device (float64, 32 nodes;
+            see the module docstring). Iterative stages use at most `ITERATION_BATCH`.
+        check: raise `ValueError` for values outside their valid range (default); with
+            False they are flagged per point with `status.INVALID_INPUT` instead.
+        **axes: name=values. A 1-D array makes an axis (the keyword order is the axis
+            order); a scalar fixes that input. Names: `AXIS_NAMES`. `slip` is required
+            (an axis or a scalar).
+
+    Returns:
+        A `Sweep`: `result.drawbar_pull` etc. have shape `result.shape`, one axis per swept
+        name in the order given; `result.axes` holds the values. Points the model cannot
+        represent are flagged in `result.status`, never raised.
+
+    Raises:
+        ValueError: an unknown name, a bad axis (not 1-D, empty), a missing load or slip,
+            an unknown sinkage model, or (check=True) an out-of-range value.
+    """
+    prepared = _prepare(wheel, soil, load, axes, sinkage_model, nodes, chunk_size, check)
+    flat = _run(prepared)
+    plan, swept = prepared.plan, prepared.swept
+    internal_shape = plan.geometry_shape + (plan.slip_count,)
+    slip_axis = list(swept).index("slip") if "slip" in swept else None
+
+    def to_grid(x):
+        grid = _to_host(x)[: plan.point_count].reshape(internal_shape)
+        return grid[..., 0] if slip_axis is None else np.moveaxis(grid, -1, slip_axis)
+
+    return Sweep(traction=jax.tree_util.tree_map(to_grid, flat), axes=swept, fixed=prepared.fixed,
+                 sinkage_model=sinkage_model, rigid=plan.rigid, device_count=prepared.mesh.size)

@@ -1,0 +1,224 @@
+"""Tests of `flexwheel_jax.sweep`: shape and axis order, agreement with pointwise `traction`,
+chunking, flagging of invalid points, eager validation, and sharding over 4 CPU devices.
+
+Most tests reuse one grid (slip 4 x width 3 x diameter 3) so the compiled sweep is shared.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import jax
+import numpy as np
+import pytest
+
+import flexwheel_jax as fw
+from flexwheel_jax import status as st
+from flexwheel_jax.sweep import AXIS_NAMES, TRACTION_FIELDS, Sweep, _prepare, sweep
+
+LOAD = 4000.0
+GRID = dict(slip=np.linspace(0.0, 0.7, 4), width=np.array([0.2, 0.3, 0.45]), diameter=np.array([0.8, 1.0, 1.3]))
+FORCES = {"thrust", "tread_thrust", "compaction_resistance", "bulldozing_resistance", "drawbar_pull",
+          "vertical_force"}
+
+
+def assert_traction_close(result, reference, load, mask=None):
+    """Every field: forces within 1e-11 of the load, torque within 1e-11 load*m, others relative 1e-11."""
+    for name in TRACTION_FIELDS:
+        got, want = np.asarray(getattr(result, name)), np.asarray(getattr(reference, name))
+        if mask is not None:
+            got, want = got[mask], want[mask]
+        if name == "status":
+            np.testing.assert_array_equal(got, want)
+        elif name in FORCES or name == "torque":
+            np.testing.assert_allclose(got, want, rtol=1e-11, atol=1e-11 * load, err_msg=name)
+        else:
+            np.testing.assert_allclose(got, want, rtol=1e-11, atol=1e-14, err_msg=name)
+
+
+def pointwise(load, check=True, **grid):
+    """fw.traction on the broadcast (slip, width, diameter) grid."""
+    slip, width, diameter = np.meshgrid(grid["slip"], grid["width"], grid["diameter"], indexing="ij")
+    wheel = fw.REFERENCE_WHEEL.replace(width=width, diameter=diameter)
+    return fw.traction(wheel, fw.JLU_M1, load, slip, check=check)
+
+
+@pytest.fixture(scope="module")
+def grid_result() -> Sweep:
+    return sweep(fw.REFERENCE_WHEEL, fw.JLU_M1, LOAD, **GRID)
+
+
+def test_shape_axes_and_fields(grid_result):
+    assert grid_result.axis_names == ("slip", "width", "diameter")
+    assert grid_result.shape == (4, 3, 3)
+    for name, values in GRID.items():
+        np.testing.assert_array_equal(grid_result.axes[name], values)
+    for name in TRACTION_FIELDS:
+        assert getattr(grid_result, name).shape == (4, 3, 3)
+        assert getattr(grid_result, name) is getattr(grid_result.traction, name)
+    assert grid_result.drawbar_pull.dtype == np.float64
+    assert grid_result.fixed["load"] == LOAD and grid_result.fixed["lam"] == 0.75
+    assert grid_result.valid.all()
+    assert all(np.isfinite(getattr(grid_result, f)).all() for f in TRACTION_FIELDS)
+
+
+def test_matches_pointwise_traction(grid_result):
+    assert_traction_close(grid_result, pointwise(LOAD, **GRID), LOAD)
+
+
+@pytest.fixture(scope="module")
+def reordered_chunked() -> Sweep:
+    # Another keyword order, in chunks of 5 (36 points: padding and several chunks in both
+    # stages); one compiled sweep serves the order test and the chunking test.
+    return sweep(fw.REFERENCE_WHEEL, fw.JLU_M1, LOAD, chunk_size=5,
+                 diameter=GRID["diameter"], slip=GRID["slip"], width=GRID["width"])
+
+
+def test_axis_order_follows_keywords(grid_result, reordered_chunked):
+    assert reordered_chunked.axis_names == ("diameter", "slip", "width")
+    assert reordered_chunked.shape == (3, 4, 3)
+    assert reordered_chunked.axis("slip") == 1
+    for name in ("diameter", "slip", "width"):
+        np.testing.assert_array_equal(reordered_chunked.axes[name], GRID[name])
+    np.testing.assert_allclose(reordered_chunked.sinkage, np.transpose(grid_result.sinkage, (2, 0, 1)),
+                               rtol=1e-13)
+
+
+def test_chunking_gives_the_same_result(grid_result, reordered_chunked):
+    axes = dict(diameter=GRID["diameter"], slip=GRID["slip"], width=GRID["width"])
+    plan = _prepare(fw.REFERENCE_WHEEL, fw.JLU_M1, LOAD, axes, "lyasko", fw.DEFAULT_NODES, 5,
+                                 True).plan
+    assert plan.chunk == 5 and plan.per_device == 40          # 8 chunks, 4 padding points
+    assert plan.static_chunk <= 5 < plan.geometries_per_device
+    for name in TRACTION_FIELDS:
+        np.testing.assert_allclose(getattr(reordered_chunked, name),
+                                   np.transpose(getattr(grid_result, name), (2, 0, 1)),
+                                   rtol=1e-13, atol=1e-13, err_msg=name)
+
+
+def test_soil_and_load_axes_equilibrium_model():
+    loads, phis = np.array([3000.0, 4500.0]), np.radians([30.0, 36.0])
+    result = sweep(fw.REFERENCE_WHEEL, fw.JLU_M1, load=loads, phi=phis, slip=0.3, sinkage_model="equilibrium")
+    assert result.axis_names == ("load", "phi") and result.shape == (2, 2)
+    assert result.fixed["slip"] == pytest.approx(0.3)
+    load, phi = np.meshgrid(loads, phis, indexing="ij")
+    reference = fw.traction(fw.REFERENCE_WHEEL, fw.JLU_M1.replace(phi=phi), load, 0.3, sinkage_model="equilibrium")
+    assert_traction_close(result, reference, loads.max())
+    np.testing.assert_allclose(result.vertical_force, load, rtol=1e-9)  # the model's defining balance
+    columns = result.columns()
+    assert list(columns)[:2] == ["load", "phi"] and all(len(v) == 4 for v in columns.values())
+    np.testing.assert_array_equal(columns["load"], load.ravel())
+
+
+def test_invalid_points_are_flagged_not_raised(grid_result):
+    # Same axis names and lengths as GRID (the compiled sweep is reused), extreme values:
+    # a heavy load on tiny wheels (no equilibrium), high slip (soil above the axle), and
+    # with check=False an out-of-range width.
+    bad = dict(slip=np.array([0.0, 0.3, 0.6, 0.95]), width=np.array([-0.1, 0.05, 0.45]),
+               diameter=np.array([0.1, 0.4, 1.3]))
+    result = sweep(fw.REFERENCE_WHEEL, fw.JLU_M1, 20000.0, check=False, **bad)
+    assert all(np.isfinite(getattr(result, f)).all() for f in TRACTION_FIELDS)
+    assert result.valid.any() and not result.valid.all()
+    assert np.all(result.status[:, 0, :] & st.INVALID_INPUT)
+    assert not np.any(result.status[:, 1:, :] & st.INVALID_INPUT)
+    flags = np.bitwise_or.reduce(result.status.ravel())
+    assert flags & (st.NO_STATIC_EQUILIBRIUM | st.SOIL_ABOVE_AXLE_STATIC | st.SOIL_ABOVE_AXLE)
+    reference = pointwise(20000.0, check=False, **bad)
+    np.testing.assert_array_equal(result.status & st.INVALID_INPUT, reference.status & st.INVALID_INPUT)
+    inputs_ok = (reference.status & st.INVALID_INPUT) == 0
+    np.testing.assert_array_equal(result.status[inputs_ok], reference.status[inputs_ok])
+    assert_traction_close(result, reference, 20000.0, mask=result.valid)
+    with pytest.raises(ValueError, match="Wheel.width = -0.1"):
+        sweep(fw.REFERENCE_WHEEL, fw.JLU_M1, 20000.0, **bad)
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    (dict(slip=[0.1], widht=[0.3]), "'widht' is not a sweepable name"),
+    (dict(slip=[0.1], rigid=[0.0]), "rigid is static"),
+    (dict(width=[0.3]), "slip is required"),
+    (dict(slip=[[0.1, 0.2]]), "must be 1-D"),
+    (dict(slip=[]), "is empty"),
+    (dict(slip=[0.1, 1.0]), "slip = 1 is outside the valid range"),
+    (dict(slip=[0.1], phi=[34.6]), "Soil.phi is in radians"),
+    (dict(slip=[0.1], lam=[0.5, 1.2]), "Wheel.lam = 1.2"),
+    (dict(slip=[0.1], diameter=[1.0, np.nan]), "Wheel.diameter = nan"),
+    (dict(slip=[0.1], kc=[-1e6, 0.0]), "Bekker modulus"),
+    (dict(slip=[0.1], load=[4000.0]), "both positionally and as a keyword"),
+    (dict(slip=[0.1], sinkage_model="bekker"), "sinkage_model"),
+])
+def test_bad_calls_raise_value_error(kwargs, message):
+    with pytest.raises(ValueError, match=message.replace("(", r"\(").replace("[", r"\[")):
+        sweep(fw.REFERENCE_WHEEL, fw.JLU_M1, LOAD, **kwargs)
+
+
+def test_axis_names_cover_every_field():
+    assert fw.sweep is sweep and fw.Sweep is Sweep  # the public names
+    wheel_fields = {f.name for f in dataclasses.fields(fw.Wheel)} - {"rigid"}
+    soil_fields = {f.name for f in dataclasses.fields(fw.Soil)}
+    assert set(AXIS_NAMES) == wheel_fields | soil_fields | {"load", "slip"}
+    with pytest.raises(ValueError, match="positional load must be a scalar"):
+        sweep(fw.REFERENCE_WHEEL, fw.JLU_M1, np.array([1.0, 2.0]), slip=[0.1])
+
+
+SHARDED = textwrap.dedent("""
+    import json, sys
+    import jax
+    jax.config.update("jax_enable_x64", True)
+    import numpy as np
+    import flexwheel_jax as fw
+    import importlib
+    sw = importlib.import_module("flexwheel_jax.sweep")  # the module (fw.sweep is the function)
+    grid = dict(slip=np.linspace(0.0, 0.7, 4), width=np.array([0.2, 0.3, 0.45]),
+                diameter=np.array([0.8, 1.0, 1.3]))
+    prepared = sw._prepare(fw.REFERENCE_WHEEL, fw.JLU_M1, 4000.0, grid, "lyasko", fw.DEFAULT_NODES, None, True)
+    flat = sw._run(prepared).drawbar_pull
+    result = sw.sweep(fw.REFERENCE_WHEEL, fw.JLU_M1, 4000.0, **grid)
+    np.savez(sys.argv[1], **{name: getattr(result, name) for name in sw.TRACTION_FIELDS})
+    shards = sorted(flat.addressable_shards, key=lambda s: s.index[0].start)
+    print(json.dumps(dict(
+        device_count=jax.device_count(),
+        result_devices=result.device_count,
+        spec_is_points=flat.sharding.spec == jax.sharding.PartitionSpec("points"),
+        shard_devices=[s.device.id for s in shards],
+        shard_sizes=[int(s.data.shape[0]) for s in shards],
+        per_device=prepared.plan.per_device,
+        flat=np.asarray(flat).tolist(),
+    )))
+""")
+
+
+@pytest.fixture(scope="module", autouse=True)
+def sharded_run(tmp_path_factory):
+    """Start the 4-device subprocess when this module starts, so it runs alongside the other tests."""
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    env.update(JAX_NUM_CPU_DEVICES="4", JAX_PLATFORMS="cpu")
+    out = tmp_path_factory.mktemp("sharded") / "sharded.npz"
+    proc = subprocess.Popen([sys.executable, "-c", SHARDED, str(out)], env=env, text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    yield proc, out
+    if proc.poll() is None:
+        proc.kill()
+        proc.communicate()
+
+
+def test_sharded_over_four_cpu_devices(grid_result, sharded_run):
+    proc, out = sharded_run
+    stdout, stderr = proc.communicate(timeout=600)
+    assert proc.returncode == 0, stderr[-3000:]
+    info = json.loads(stdout.strip().splitlines()[-1])
+    assert info["device_count"] == 4 and info["result_devices"] == 4
+    assert info["spec_is_points"]                                 # NamedSharding(mesh, P("points"))
+    assert sorted(info["shard_devices"]) == [0, 1, 2, 3]          # one block per device
+    assert info["shard_sizes"] == [info["per_device"]] * 4 and info["per_device"] == 9  # 36 points / 4
+    sharded = np.load(out)
+    for name in TRACTION_FIELDS:
+        np.testing.assert_allclose(sharded[name], getattr(grid_result, name), rtol=1e-12, atol=1e-12, err_msg=name)
+    # The device blocks, in order, are the single-device flat layout (geometry..., slip).
+    internal = np.moveaxis(grid_result.drawbar_pull, 0, -1).ravel()
+    np.testing.assert_allclose(np.asarray(info["flat"])[: internal.size], internal, rtol=1e-12, atol=1e-12)
+    assert jax.device_count() == 1  # the comparison above was against this single-device process
