@@ -25,9 +25,10 @@ inputs are replicated, outputs carry `NamedSharding(mesh, P("points"))`). Each d
    slip.
 
 Both stages run in batches inside one `jit` (`jax.lax.map` with `batch_size`): the traction
-stage in batches of `chunk_size` points (default 1024), the stages with a per-point root
-iteration (the static balance; the "equilibrium" traction) in batches of at most
-`ITERATION_BATCH` = 128, because a vmapped iteration runs until its slowest lane converges.
+stage in batches of `chunk_size` points (default 1024 on CPU, 65536 on GPU/TPU); on CPU the
+stages with a per-point root iteration (the static balance; the "equilibrium" traction) in
+batches of at most 128 (`ITERATION_BATCH`), because a vmapped iteration runs until its
+slowest lane converges.
 Batches are equal-sized (the block is padded by < 1 point per batch), so there is one loop
 body to compile. The working memory is therefore bounded independently of the grid size:
 
@@ -91,13 +92,18 @@ WHEEL_FIELDS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(Wheel) 
 SOIL_FIELDS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(Soil))
 #: Every name `sweep` accepts as an axis or fixed override.
 AXIS_NAMES: tuple[str, ...] = WHEEL_FIELDS + SOIL_FIELDS + ("load", "slip")
-#: Points per device per chunk (bounds the working memory; see the module docstring).
-DEFAULT_CHUNK_SIZE = 1024
-#: Batch size of the stages with a per-point root iteration (the static balance, and the
-#: traction of the "equilibrium" model): a vmapped while loop runs until its slowest lane
-#: has converged, so smaller batches waste fewer steps. Measured on 2 CPU cores: 64-256
-#: is best (the equilibrium 64^3 sweep costs half the CPU time it does in batches of 8192).
-ITERATION_BATCH = 128
+#: Points per device per batch, by JAX platform (bounds the working memory; see the module
+#: docstring). On CPU 64-8192 run equally fast (measured, 2 cores); GPUs want wide batches.
+DEFAULT_CHUNK_SIZE = {"cpu": 1024, "default": 65536}
+#: Largest batch of the stages with a per-point root iteration (the static balance, and the
+#: traction of the "equilibrium" model), by platform: a vmapped while loop runs until its
+#: slowest lane has converged, so on CPU smaller batches waste fewer steps (measured on 2
+#: cores: 32-256 is best; batches of 8192 cost ~1.6-2x the CPU time). No cap on accelerators.
+ITERATION_BATCH = {"cpu": 128, "default": None}
+
+
+def _by_platform(table: dict, platform: str):
+    return table.get(platform, table["default"])
 TRACTION_FIELDS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(Traction))
 _MESH_AXIS = "points"
 
@@ -411,15 +417,17 @@ def _prepare(wheel: Wheel, soil: Soil, load, axes: dict, sinkage_model: str, nod
     point_count = math.prod(geometry_shape) * slip_count
     if point_count >= 2**31:
         raise ValueError(f"sweep: {point_count} points exceed 2^31 - 1; split the grid")
-    chunk = DEFAULT_CHUNK_SIZE if chunk_size is None else int(chunk_size)
+    platform = devices[0].platform
+    chunk = _by_platform(DEFAULT_CHUNK_SIZE, platform) if chunk_size is None else int(chunk_size)
     if chunk < 1:
         raise ValueError(f"sweep: chunk_size = {chunk_size} must be >= 1")
+    iteration = min(chunk, _by_platform(ITERATION_BATCH, platform) or chunk)
     # Equal batches (no remainder batch: one loop body to compile); padding < one per batch.
-    batch = min(chunk, ITERATION_BATCH) if sinkage_model == "equilibrium" else chunk
+    batch = iteration if sinkage_model == "equilibrium" else chunk
     batch, per_device = _split(-(-point_count // len(devices)), batch)
     geometry_count = math.prod(geometry_shape)
     static_batch, static_count = _split(min(geometry_count, (per_device - 1) // slip_count + 2),
-                                        min(chunk, ITERATION_BATCH))
+                                        iteration)
     plan = _Plan(geometry_axes=geometry_axes, geometry_shape=geometry_shape, slip_count=slip_count,
                  rigid=bool(wheel.rigid), sinkage_model=sinkage_model, nodes=int(nodes),
                  chunk=batch, per_device=per_device, static_chunk=static_batch,
@@ -452,9 +460,10 @@ def sweep(wheel: Wheel, soil: Soil, load: ArrayLike | None = None, /, *,
             (`load=[...]`) at the position its axis should take.
         sinkage_model: "lyasko" (Eq. 12) or "equilibrium" (F_z = W).
         nodes: quadrature nodes per contact arc.
-        chunk_size: points per device per batch (default `DEFAULT_CHUNK_SIZE` = 1024); bounds
-            the working memory to ~2 MB + 2 kB * chunk_size per device (float64, 32 nodes;
-            see the module docstring). Iterative stages use at most `ITERATION_BATCH`.
+        chunk_size: points per device per batch (default `DEFAULT_CHUNK_SIZE`: 1024 on CPU,
+            65536 on accelerators); bounds the working memory to ~2 MB + 2 kB * chunk_size per
+            device (float64, 32 nodes; see the module docstring). On CPU the iterative stages
+            use batches of at most `ITERATION_BATCH` = 128.
         check: raise `ValueError` for values outside their valid range (default); with
             False they are flagged per point with `status.INVALID_INPUT` instead.
         **axes: name=values. A 1-D array makes an axis (the keyword order is the axis
@@ -478,7 +487,7 @@ def sweep(wheel: Wheel, soil: Soil, load: ArrayLike | None = None, /, *,
 
     def to_grid(x):
         grid = _to_host(x)[: plan.point_count].reshape(internal_shape)
-        return grid[..., 0] if slip_axis is None else np.moveaxis(grid, -1, slip_axis)
+        return grid[..., 0] if slip_axis is None else np.ascontiguousarray(np.moveaxis(grid, -1, slip_axis))
 
     return Sweep(traction=jax.tree_util.tree_map(to_grid, flat), axes=swept, fixed=prepared.fixed,
                  sinkage_model=sinkage_model, rigid=plan.rigid, device_count=prepared.mesh.size)

@@ -150,6 +150,7 @@ def test_invalid_points_are_flagged_not_raised(grid_result):
     (dict(slip=[0.1], kc=[-1e6, 0.0]), "Bekker modulus"),
     (dict(slip=[0.1], load=[4000.0]), "both positionally and as a keyword"),
     (dict(slip=[0.1], sinkage_model="bekker"), "sinkage_model"),
+    (dict(slip=[0.1], chunk_size=0), "chunk_size = 0 must be >= 1"),
 ])
 def test_bad_calls_raise_value_error(kwargs, message):
     with pytest.raises(ValueError, match=message.replace("(", r"\(").replace("[", r"\[")):
