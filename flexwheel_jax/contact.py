@@ -5,58 +5,127 @@ s in [0, 1] by t = theta_edge - (theta_edge - theta_c) s, so the Bekker stress
 
     sigma(t) = k (r (cos t - cos theta_edge))^n                       (Eq. 16, 18)
 
-is s^n times a smooth function; `quadrature.singular_weights` integrates it exactly for
-polynomial smooth parts. The gap cos t - cos theta_edge = 2 sin(u/2) sin(theta_edge - u/2),
+is s^n times a smooth function; product integration (`quadrature.arc_rule`) integrates it
+exactly for polynomial smooth parts. The gap cos t - cos theta_edge = 2 sin(u/2) sin(theta_edge - u/2),
 u = theta_edge - t, is evaluated in product form (no cancellation near the edge).
 
 The flat section BC has a uniform stress and a shear displacement linear in x, so its
 shear integral is taken in closed form.
+
+How the arcs are evaluated (the fast path is this same code, see docs/performance.md):
+
+* Both arcs of the contact share one node array (front AB nodes, then rear CD nodes;
+  `ContactRule`, `contact_sums`), and all integrals share those nodes: per node, two `exp`
+  (the Bekker power and the Janosi factor), a polynomial sine and a square root for the half
+  angle u/2 <= pi/4 (`geometry.sin_small`), a short series for the logarithm of the gap
+  relative to its edge value (`_log_near_one`), and arithmetic. The cosines and sines of the
+  arc ends are algebraic in the heights (`geometry.edge_from_height`).
+* The front arc, whose Janosi factor has a boundary layer at the entry edge (j/K ~ r L s/K
+  reaches ~100 over the arc), uses the graded rule s = v^2 (`quadrature.FRONT_GRADING`) with
+  `nodes` nodes; the rear and static arcs use the plain rule (p = 1) with nodes // 3
+  (`quadrature.segment_nodes`; default 24 + 8 contact nodes, 8 static nodes).
+* The singular weights depend on the soil exponent n only; when n is not batched they are
+  computed once per call, not per point.
+* No select (`where`) inside the node loops: XLA's CPU backend does not vectorise loops that
+  contain one; guards are clamps (`positive_power`) instead.
 """
 
 from __future__ import annotations
 
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
-from jaxtyping import Array, ArrayLike, Float
+import numpy as np
+from jaxtyping import Array
 
-from .quadrature import gauss_legendre, singular_weights
-from .soil_mechanics import safe_power, shear_mobilisation
+from .geometry import sin_small
+from .quadrature import FRONT_GRADING, ArcRule, arc_rule, segment_nodes
+from .soil_mechanics import positive_power
 
-__all__ = ["ArcIntegrals", "ArcNodes", "arc_nodes", "arc_normal_cos", "front_arc", "rear_arc", "flat_shear_integral"]
+__all__ = [
+    "ArcPoints", "arc_points", "arc_support",
+    "ContactRule", "ContactSums", "contact_rule", "contact_sums", "front_displacement_at_flat", "flat_shear", "rules",
+]
 
 
-class ArcNodes(NamedTuple):
-    """Quadrature nodes along one arc (arrays with a trailing node axis).
+class ArcPoints(NamedTuple):
+    """Node quantities of one arc for a rule with nodes s_j (trailing node axis).
 
     Attributes:
-        length: arc angle theta_edge - theta_c (rad).
-        u: theta_edge - t at the nodes (rad).
+        length: arc angle L = theta_edge - theta_c (rad), no node axis.
+        u: theta_edge - t = L s_j (rad).
+        half_sin, half_cos: sin(u/2), cos(u/2).
         cos_t, sin_t: cos and sin of the node angles t.
-        gap: cos t - cos theta_edge (-), >= 0.
-        weights: Gauss–Legendre weights on [0, 1] for smooth integrands.
-        singular: product-integration weights for integrands with an s^n factor.
+        reduced_gap: (cos t - cos theta_edge) / s_j (>= 0 up to rounding), smooth in s.
     """
 
     length: Array
     u: Array
+    half_sin: Array
+    half_cos: Array
     cos_t: Array
     sin_t: Array
-    gap: Array
-    weights: Array
-    singular: Array
+    reduced_gap: Array
 
 
-class ArcIntegrals(NamedTuple):
-    """Angle integrals of the stresses along one arc (Pa·rad), and the shear displacement at theta_c.
+def arc_points(edge_cos, edge_sin, length, rule: ArcRule) -> ArcPoints:
+    """Node angles of the arc [theta_edge - L, theta_edge] from cos/sin of its edge and L (no trig calls)."""
+    points = _points(jnp.asarray(edge_cos)[..., None], jnp.asarray(edge_sin)[..., None],
+                     jnp.asarray(length)[..., None], rule)
+    return points._replace(length=jnp.asarray(length))
+
+
+def _reduced_stress(points: ArcPoints, modulus, radius, n):
+    """sigma_j / s_j^n = k (r gap_j / s_j)^n (Pa): what the reduced singular weights multiply."""
+    return modulus[..., None] * positive_power(radius[..., None] * points.reduced_gap, n[..., None])
+
+
+def arc_support(edge_cos, edge_sin, length, rule: ArcRule, modulus, radius, n) -> Array:
+    """integral_{theta_c}^{theta_edge} sigma cos t dt (Pa·rad): the arc support of Eq. 11 / B* r."""
+    points = arc_points(edge_cos, edge_sin, length, rule)
+    sigma = _reduced_stress(points, modulus, radius, n)
+    return length * jnp.sum(rule.singular * sigma * points.cos_t, axis=-1)
+
+
+class ContactRule(NamedTuple):
+    """One node set for several arcs side by side (front AB nodes first, then rear CD nodes).
 
     Attributes:
-        normal_sin: integral sigma sin t dt     (compaction, Eq. 26)
-        normal_cos: integral sigma cos t dt     (vertical force, Eq. 11, 25)
-        shear_cos: integral tau cos t dt        (thrust, Eq. 31)
-        shear: integral tau dt                  (torque, Eq. 36)
-        shear_sin: integral tau sin t dt        (vertical force, Eq. 25)
-        displacement_at_flat: shear displacement j at t = theta_c (m)
+        rule: the concatenated `ArcRule` (nodes, smooth and reduced singular weights of each arc).
+        front: (N,) NumPy 0/1 mask of the front-arc nodes (static).
+    """
+
+    rule: ArcRule
+    front: np.ndarray
+
+
+def contact_rule(front: ArcRule | None, rear: ArcRule | None) -> ContactRule:
+    """Concatenate a front and a rear rule (either may be None) into one node set."""
+    parts = [r for r in (front, rear) if r is not None]
+    cat = lambda name: jnp.concatenate([jnp.broadcast_to(getattr(r, name), jnp.shape(getattr(r, name))[:-1] + (r.s.shape[-1],))
+                                        for r in parts], axis=-1) if len(parts) > 1 else getattr(parts[0], name)
+    rule = ArcRule(cat("s"), cat("inv_s"), cat("smooth"), _concat_singular(parts))
+    mask = np.concatenate([np.ones(front.s.shape[-1]) if front is not None else np.zeros(0),
+                           np.zeros(rear.s.shape[-1]) if rear is not None else np.zeros(0)])
+    return ContactRule(rule, mask)
+
+
+def _concat_singular(parts):
+    if len(parts) == 1:
+        return parts[0].singular
+    shape = jnp.broadcast_shapes(*[p.singular.shape[:-1] for p in parts])
+    return jnp.concatenate([jnp.broadcast_to(p.singular, shape + p.singular.shape[-1:]) for p in parts], axis=-1)
+
+
+class ContactSums(NamedTuple):
+    """Signed sums over the nodes of a `ContactRule` (Pa·rad; rear arcs enter with rho = -1).
+
+    With a = sigma (normal stress) and tau (shear stress) integrated over each arc's angle:
+    normal_sin = sum_arcs rho int sigma sin t,  normal_cos = sum_arcs int sigma cos t,
+    shear_cos = sum_arcs int tau cos t,  shear = sum_arcs int tau,
+    shear_sin = sum_arcs rho int tau sin t.
+    For the contact AB + CD these are the bracketed sums of Eq. 25, 26, 31 and 36.
     """
 
     normal_sin: Array
@@ -64,117 +133,146 @@ class ArcIntegrals(NamedTuple):
     shear_cos: Array
     shear: Array
     shear_sin: Array
-    displacement_at_flat: Array
 
 
-def arc_nodes(edge_angle: ArrayLike, flat_angle: ArrayLike, n: ArrayLike, nodes: int) -> ArcNodes:
-    """Nodes on the arc [theta_c, theta_edge] (theta_edge = entry or exit angle, rad)."""
-    dtype = jnp.result_type(edge_angle, flat_angle)
-    s, w = gauss_legendre(nodes, dtype)
-    edge = jnp.asarray(edge_angle)[..., None]
-    length = jnp.maximum(edge_angle - flat_angle, 0.0)
-    u = length[..., None] * s
-    half_sin, half_cos = jnp.sin(0.5 * u), jnp.cos(0.5 * u)
+def contact_sums(front_edge, rear_edge, slip, radius, modulus, n, c, tan_phi, K, front_offset, rear_offset,
+                 contact: ContactRule) -> ContactSums:
+    """Node sums of the stresses over a front and/or a rear arc evaluated on one shared node array.
+
+    Each arc is given by (cos theta_edge, sin theta_edge, L) (`front_edge`, `rear_edge`, per point;
+    None for an absent arc). Shear displacement at a node (Eq. 19, 20), with u = theta_edge - t:
+        front: j = front_offset + r [u + (1 - i) sin t],   front_offset = -r (1 - i) sin theta_1,
+        rear:  j = rear_offset  - r [u + (1 - i) sin t],   rear_offset = j_C + r L_2 + r (1 - i) sin theta_c,
+    i.e. j = r[(theta_1 - t) - (1 - i)(sin theta_1 - sin t)] on AB and
+    j = j_C + r[(t - theta_c) - (1 - i)(sin t - sin theta_c)] on CD.
+
+    Stress at a node: sigma_j / s_j^n = k (r gap_j / s_j)^n = k g_e^n y_j^n, where
+    g_e = r L sin(theta_edge) is the s -> 0 limit of r gap/s (one power per arc and point) and
+    y_j = (r gap_j / s_j) / g_e = [sin(u/2)/(u/2)] [sin(theta_edge - u/2) / sin theta_edge] lies
+    in [0.45, 1] on every arc (theta_edge <= pi/2), so log y_j is a short series (`_log_near_one`)
+    instead of a general `log` (a scalar library call on XLA's CPU backend).
+
+    Per node this leaves two `exp` (y^n and the Janosi factor 1 - exp(-j/K), written with
+    `exp`: only its absolute accuracy matters in the integrals), a polynomial sine and a square
+    root for the half angle, and arithmetic.
+    """
+    rule, mask = contact.rule, contact.front
+    slip, radius, modulus, n, c, tan_phi, K = map(jnp.asarray, (slip, radius, modulus, n, c, tan_phi, K))
+    dtype = jnp.result_type(radius, modulus)
+    # Floor of the edge values g_e: sqrt(tiny) keeps 1/g_e and its derivative 1/g_e^2 finite
+    # at a zero-length arc (rebound 0), where 0 * inf would put NaN into gradients.
+    floor = float(np.sqrt(np.finfo(dtype).tiny))
+    zero = jnp.zeros_like(slip)
+    fe = front_edge if front_edge is not None else (zero, zero, zero)
+    re = rear_edge if rear_edge is not None else (zero, zero, zero)
+    front_offset = zero if front_offset is None else front_offset
+    rear_offset = zero if rear_offset is None else rear_offset
+    cols = lambda front_value, rear_value: _blend(front_value, rear_value, mask)
+    edge_cos, edge_sin, length = cols(fe[0], re[0]), cols(fe[1], re[1]), cols(fe[2], re[2])
+    rho = jnp.asarray(2.0 * mask - 1.0, dtype)
+    points = _points(edge_cos, edge_sin, length, rule)
+    # Edge values g_e (per point and arc), floored for degenerate (zero-length) arcs.
+    edge_front = jnp.maximum(radius * fe[2] * fe[1], floor)
+    edge_rear = jnp.maximum(radius * re[2] * re[1], floor)
+    scale = cols(modulus * positive_power(edge_front, n), modulus * positive_power(edge_rear, n))
+    ratio = radius[..., None] * points.reduced_gap * cols(1.0 / edge_front, 1.0 / edge_rear)
+    sigma = scale * jnp.exp(n[..., None] * _log_near_one(ratio))
+    displacement = cols(front_offset, rear_offset) + rho * (radius[..., None] * (points.u + (1.0 - slip)[..., None] * points.sin_t))
+    mobilisation = 1.0 - jnp.exp(-displacement / K[..., None])
+    normal = (length * rule.singular) * sigma
+    shear = (length * rule.smooth) * (c[..., None] * mobilisation) + tan_phi[..., None] * (normal * mobilisation)
+    total = lambda f: jnp.sum(f, axis=-1)
+    return ContactSums(
+        normal_sin=total(rho * normal * points.sin_t),
+        normal_cos=total(normal * points.cos_t),
+        shear_cos=total(shear * points.cos_t),
+        shear=total(shear),
+        shear_sin=total(rho * shear * points.sin_t),
+    )
+
+
+@jax.custom_jvp
+def _log_near_one(y):
+    """log y for y in [0.45, 1]: 2 atanh(f), f = (y - 1)/(y + 1) in [-0.38, 0], 20 terms (< 1e-16).
+
+    Outside that range it stays finite and smooth (y = 0 at a zero-length arc).
+    Derivative 1/y (custom JVP), with y floored at 1/4 in the derivative only so that it stays
+    finite at a zero-length arc (y = 0, where the stress is ~1e-150 and multiplied by L = 0).
+    """
+    f = (y - 1.0) / (y + 1.0)
+    f2 = f * f
+    p = 1.0 / 41.0
+    for k in range(19, -1, -1):
+        p = p * f2 + 1.0 / (2 * k + 1)
+    return 2.0 * f * p
+
+
+@_log_near_one.defjvp
+def _log_near_one_jvp(primals, tangents):
+    (y,), (dy,) = primals, tangents
+    return _log_near_one(y), dy / jnp.maximum(y, 0.25)
+
+
+def _blend(front_value, rear_value, mask):
+    """Per-node column of per-point values: front value on front nodes, rear value on rear nodes.
+
+    Arithmetic (a * m + b * (1 - m) with constant 0/1 masks) rather than a concatenation or a
+    select, which keeps XLA's CPU loops vectorised.
+    """
+    dtype = jnp.result_type(front_value, rear_value)
+    if mask.all():
+        return jnp.asarray(front_value)[..., None] * jnp.ones(mask.shape, dtype)
+    if not mask.any():
+        return jnp.asarray(rear_value)[..., None] * jnp.ones(mask.shape, dtype)
+    m = jnp.asarray(mask, dtype)
+    return jnp.asarray(front_value)[..., None] * m + jnp.asarray(rear_value)[..., None] * (1.0 - m)
+
+
+def _points(edge_cos, edge_sin, length, rule: ArcRule) -> ArcPoints:
+    """`arc_points` for per-node columns of edge cos/sin and lengths (trailing node axis)."""
+    u = length * rule.s
+    half_sin = sin_small(0.5 * u)
+    half_cos = jnp.sqrt(1.0 - half_sin * half_sin)   # u/2 <= pi/4: no cancellation
     sin_u = 2.0 * half_sin * half_cos
-    cos_u = 1.0 - 2.0 * half_sin**2
-    cos_e, sin_e = jnp.cos(edge), jnp.sin(edge)
-    cos_t = cos_e * cos_u + sin_e * sin_u
-    sin_t = sin_e * cos_u - cos_e * sin_u
-    gap = 2.0 * half_sin * (sin_e * half_cos - cos_e * half_sin)
-    return ArcNodes(length, u, cos_t, sin_t, jnp.maximum(gap, 0.0), w, singular_weights(n, nodes, dtype))
+    cos_u = 1.0 - 2.0 * half_sin * half_sin
+    cos_t = edge_cos * cos_u + edge_sin * sin_u
+    sin_t = edge_sin * cos_u - edge_cos * sin_u
+    # May round to a tiny negative number at a degenerate (zero-length) arc: `positive_power` clamps it.
+    reduced_gap = 2.0 * (half_sin * rule.inv_s) * (edge_sin * half_cos - edge_cos * half_sin)
+    return ArcPoints(length, u, half_sin, half_cos, cos_t, sin_t, reduced_gap)
 
 
-def _stress(arc: ArcNodes, modulus, radius, n):
-    """Bekker normal stress sigma = k (r gap)^n at the nodes (Pa), Eq. 16/18."""
-    return modulus[..., None] * safe_power(radius[..., None] * arc.gap, n[..., None])
+def front_displacement_at_flat(entry_cos, entry_sin, length, flat_cos, flat_sin, slip, radius):
+    """j_B = r[(theta_1 - theta_c) - (1 - i)(sin theta_1 - sin theta_c)] (m), Eq. 19 at t = theta_c.
 
-
-def arc_normal_cos(arc: ArcNodes, modulus, radius, n) -> Array:
-    """integral_{theta_c}^{theta_edge} sigma cos t dt (Pa·rad): the arc support of Eq. 11 / B* r."""
-    sigma = _stress(arc, modulus, radius, n)
-    return arc.length * jnp.sum(arc.singular * sigma * arc.cos_t, axis=-1)
-
-
-def _integrate(arc: ArcNodes, sigma, mobilisation, c, tan_phi, displacement_at_flat) -> ArcIntegrals:
-    """Assemble the five arc integrals from stresses and shear mobilisation at the nodes.
-
-    tau = c E + tan(phi) sigma E; the c E part is smooth (Gauss–Legendre), the sigma parts
-    carry the s^n factor (product integration).
+    sin theta_1 - sin theta_c = 2 cos(theta_c + L/2) sin(L/2) (no cancellation for small L).
     """
-
-    def smooth(f):
-        return arc.length * jnp.sum(arc.weights * f, axis=-1)
-
-    def singular(f):
-        return arc.length * jnp.sum(arc.singular * f, axis=-1)
-
-    c = c[..., None]
-    tan_phi = tan_phi[..., None]
-    frictional = sigma * mobilisation
-    return ArcIntegrals(
-        normal_sin=singular(sigma * arc.sin_t),
-        normal_cos=singular(sigma * arc.cos_t),
-        shear_cos=smooth(c * mobilisation * arc.cos_t) + singular(tan_phi * frictional * arc.cos_t),
-        shear=smooth(c * mobilisation) + singular(tan_phi * frictional),
-        shear_sin=smooth(c * mobilisation * arc.sin_t) + singular(tan_phi * frictional * arc.sin_t),
-        displacement_at_flat=displacement_at_flat,
-    )
+    half_sin_l = sin_small(0.5 * length)
+    half_cos_l = jnp.sqrt(1.0 - half_sin_l * half_sin_l)
+    sin_difference_flat = 2.0 * half_sin_l * (flat_cos * half_cos_l - flat_sin * half_sin_l)
+    return radius * (length - (1.0 - slip) * sin_difference_flat)
 
 
-def front_arc(entry_angle, flat_angle, slip, radius, modulus, n, c, phi, K, nodes: int) -> ArcIntegrals:
-    """Integrals over the front arc AB, theta in [theta_c, theta_1].
-
-    Shear displacement (Eq. 19): j = r[(theta_1 - t) - (1 - i)(sin theta_1 - sin t)],
-    with sin theta_1 - sin t = 2 cos(theta_1 - u/2) sin(u/2).
-
-    Args:
-        entry_angle: theta_1 (rad). flat_angle: theta_c (rad). slip: i (-).
-        radius: r (m). modulus: Bekker k = kc/B* + kphi (N/m^(n+2)).
-        n, c (Pa), phi (rad), K (m): soil parameters.
-        nodes: quadrature nodes on the arc (static).
-    """
-    arc = arc_nodes(entry_angle, flat_angle, n, nodes)
-    edge = entry_angle[..., None]
-    half_u = 0.5 * arc.u
-    sin_difference = 2.0 * jnp.cos(edge - half_u) * jnp.sin(half_u)
-    advance = (1.0 - slip)[..., None]
-    displacement = radius[..., None] * (arc.u - advance * sin_difference)
-    sin_difference_flat = 2.0 * jnp.cos(0.5 * (entry_angle + flat_angle)) * jnp.sin(0.5 * arc.length)
-    displacement_at_flat = radius * (arc.length - (1.0 - slip) * sin_difference_flat)
-    sigma = _stress(arc, modulus, radius, n)
-    mobilisation = shear_mobilisation(displacement, K[..., None])
-    return _integrate(arc, sigma, mobilisation, c, jnp.tan(phi), displacement_at_flat)
-
-
-def rear_arc(exit_angle, flat_angle, slip, radius, modulus, n, c, phi, K, displacement_at_rear_flat, nodes: int) -> ArcIntegrals:
-    """Integrals over the rear arc CD, theta in [theta_c, theta_2] (magnitudes behind the axle).
-
-    Shear displacement: j = j_C + r[(t - theta_c) - (1 - i)(sin t - sin theta_c)],
-    with j_C the displacement at the rear end C of the flat section.
-    """
-    arc = arc_nodes(exit_angle, flat_angle, n, nodes)
-    from_flat = arc.length[..., None] - arc.u
-    advance = (1.0 - slip)[..., None]
-    displacement = displacement_at_rear_flat[..., None] + radius[..., None] * (
-        from_flat - advance * (arc.sin_t - jnp.sin(flat_angle)[..., None])
-    )
-    sigma = _stress(arc, modulus, radius, n)
-    mobilisation = shear_mobilisation(displacement, K[..., None])
-    return _integrate(arc, sigma, mobilisation, c, jnp.tan(phi), displacement_at_rear_flat)
-
-
-def flat_shear_integral(flat_stress, displacement_at_front, slip, length, c, phi, K) -> Array:
-    """integral_0^{l_t} tau_BC dx (N/m) in closed form (Eq. 21, 23).
+def flat_shear(flat_stress, displacement_at_front, slip, length, c, tan_phi, K) -> Array:
+    """integral_0^{l_t} tau_BC dx (N/m) over the flat section BC in closed form (Eq. 21, 23).
 
     With j = j_B + i x:  (c + sigma tan phi) [l - K e^{-j_B/K} (1 - e^{-i l/K}) / i],
     written as l [1 - e^{-j_B/K} (1 - e^{-a})/a], a = i l / K, with a series for small a.
 
     Args:
-        flat_stress: sigma_BC (Pa). displacement_at_front: j_B (m). slip: i. length: l_t (m).
+        flat_stress: sigma_BC (Pa). displacement_at_front: j_B (m). slip: i (-). length: l_t (m).
+        c: cohesion (Pa). tan_phi: tan of the friction angle (-). K: shear modulus of Janosi (m).
     """
     a = slip * length / K
     small = a < 1e-3
     a_safe = jnp.where(small, 1.0, a)
     relative_mean = jnp.where(small, 1.0 - a / 2.0 + a * a / 6.0, -jnp.expm1(-a_safe) / a_safe)
     mean_mobilisation = 1.0 - jnp.exp(-displacement_at_front / K) * relative_mean
-    return (c + flat_stress * jnp.tan(phi)) * length * mean_mobilisation
+    return (c + flat_stress * tan_phi) * length * mean_mobilisation
+
+
+def rules(n, nodes: int, dtype) -> tuple[ContactRule, ArcRule]:
+    """(contact AB + CD, static arc) rules for the public node setting `nodes` (`quadrature.segment_nodes`)."""
+    front, rear, static = segment_nodes(nodes)
+    contact = contact_rule(arc_rule(n, front, FRONT_GRADING, dtype), arc_rule(n, rear, 1, dtype))
+    return contact, arc_rule(n, static, 1, dtype)

@@ -1,7 +1,7 @@
 """Scalar root finding with implicit differentiation, usable under `jit` and `vmap`.
 
 The forward solve is a bracketed, safeguarded Newton iteration (Newton steps that leave
-the bracket fall back to bisection). Derivatives never flow through the iterations:
+the bracket fall back to bisection; it stops when the Newton step falls to `rtol` of x). Derivatives never flow through the iterations:
 `jax.lax.custom_root` applies the implicit function theorem at the solution,
 
     dx*/dp = -(dF/dx)^-1 dF/dp     at F(x*, p) = 0,
@@ -41,6 +41,9 @@ def increasing_root(
     guess: Float[Array, ""],
     *,
     rtol: float | None = None,
+    atol: float | None = None,
+    ftol: float | None = None,
+    start_at_upper: bool = False,
     max_steps: int = 64,
 ) -> tuple[Float[Array, ""], RootInfo]:
     """Root x* in (lower, upper] of a residual that is negative at `lower` and positive at `upper`.
@@ -53,6 +56,14 @@ def increasing_root(
             (the returned x is then `upper`, a finite placeholder).
         guess: starting point, clipped into the bracket.
         rtol: relative step tolerance; default 32 machine epsilons of the dtype.
+        atol: absolute step tolerance (default 0): converged when the step is below
+            max(rtol |x|, atol). For x = log(y) pass atol = rtol (a relative tolerance on y).
+        ftol: residual tolerance (default 0): also converged when |F(x)| <= ftol, for a
+            normalised residual whose rounding floor (a few epsilons) would otherwise keep
+            the Newton step above `rtol` |x| (small x, moderate slope).
+        start_at_upper: start the iteration at `upper` instead of `guess` (static). The
+            first Newton evaluation then doubles as the bracket check, which saves one
+            residual evaluation (and its compiled kernels) when upper is a good start.
         max_steps: iteration cap (static).
 
     Returns:
@@ -61,35 +72,44 @@ def increasing_root(
     dtype = jnp.result_type(guess)
     eps = jnp.finfo(dtype).eps
     tol = 32 * eps if rtol is None else rtol
+    abs_tol = 0.0 if atol is None else atol
+    f_tol = 0.0 if ftol is None else ftol
     lower = jax.lax.stop_gradient(jnp.asarray(lower, dtype))
     upper = jax.lax.stop_gradient(jnp.asarray(upper, dtype))
     guess = jax.lax.stop_gradient(jnp.asarray(guess, dtype))
 
     def solve(f, x0):
-        f_upper = f(upper)
-        bracketed = f_upper >= 0
         width = upper - lower
-        x0 = jnp.clip(x0, lower + 0.01 * width, upper)
+        if start_at_upper:
+            x0, bracketed = upper, jnp.ones(jnp.shape(upper), bool)      # decided at the first step
+        else:
+            bracketed = f(upper) >= 0
+            x0 = jnp.clip(x0, lower + 1e-6 * width, upper)
 
         def cond(state):
-            x, lo, hi, steps, done = state
+            x, lo, hi, steps, done, bracketed = state
             return (~done) & (steps < max_steps)
 
         def body(state):
-            x, lo, hi, steps, done = state
+            x, lo, hi, steps, done, bracketed = state
             fx, dfx = jax.jvp(f, (x,), (jnp.ones_like(x),))
+            if start_at_upper:
+                bracketed = jnp.where(steps == 0, fx >= 0, bracketed)
             lo = jnp.where(fx < 0, x, lo)
             hi = jnp.where(fx < 0, hi, x)
-            newton = x - fx / jnp.where(dfx > 0, dfx, 1.0)
-            ok = (dfx > 0) & (newton > lo) & (newton < hi)
-            x_new = jnp.where(ok, newton, 0.5 * (lo + hi))
-            small = jnp.abs(x_new - x) <= tol * jnp.abs(x_new)
-            done = (fx == 0) | small | (hi - lo <= tol * jnp.abs(hi))
+            step = fx / jnp.where(dfx > 0, dfx, 1.0)
+            newton = x - step
+            # A Newton step at the rounding level of x means x is the root: accept it (testing
+            # it against the bracket instead would bisect away from a converged iterate).
+            small = (dfx > 0) & ((jnp.abs(step) <= jnp.maximum(tol * jnp.abs(x), abs_tol)) | (jnp.abs(fx) <= f_tol))
+            ok = (dfx > 0) & (newton >= lo) & (newton <= hi)
+            x_new = jnp.where(ok | small, newton, 0.5 * (lo + hi))
+            done = (fx == 0) | small | (hi - lo <= jnp.maximum(tol * jnp.abs(hi), abs_tol)) | ~bracketed
             x_new = jnp.where(fx == 0, x, x_new)
-            return x_new, lo, hi, steps + 1, done
+            return x_new, lo, hi, steps + 1, done, bracketed
 
-        state = (x0, lower, upper, jnp.zeros((), jnp.int32), ~bracketed)
-        x, _, _, steps, done = jax.lax.while_loop(cond, body, state)
+        state = (x0, lower, upper, jnp.zeros((), jnp.int32), ~bracketed, bracketed)
+        x, _, _, steps, done, bracketed = jax.lax.while_loop(cond, body, state)
         x = jnp.where(bracketed, x, upper)
         # Auxiliary outputs travel as floats: custom_root's JVP rule gives aux a float tangent.
         aux = jnp.stack([bracketed.astype(dtype), (done & bracketed).astype(dtype), steps.astype(dtype)])

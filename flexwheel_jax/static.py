@@ -11,7 +11,8 @@ Flexible wheel: the unknown is the half-angle theta_c of the flattened section B
 
 and the balance 2 F1 + W1 = W (Eq. 2) is solved by a bracketed Newton iteration with
 implicit differentiation (`roots.increasing_root`). The bracket is theta_c in (0, theta_W]
-where W1(d_W) = W: the residual is -W at 0 and >= 0 at d_W.
+where W1(d_W) = W: the residual is -W at 0 and >= 0 at d_W. The iteration runs on
+log(theta_c) with the residual log((2 F1 + W1)/W) (the same root; nearly linear, so few steps).
 
 Rigid wheel: d = 0, theta_c = 0, and W = 2 B* k r^(n+1) int_0^{theta_1} (...) cos t dt is
 solved for theta_1 in (0, pi/2]; z_e = r (1 - cos theta_1).
@@ -20,20 +21,24 @@ solved for theta_1 in (0, pi/2]; z_e = r (1 - cos theta_1).
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike
 
 from . import status as st
-from .contact import arc_nodes, arc_normal_cos
-from .geometry import angle_from_height, deformation_from_flat_angle, flat_length, hard_ground_load
+from .contact import arc_support
+from .geometry import angle_from_height, edge_from_height, hard_ground_load, sin_small
 from .params import Soil, Wheel, canonicalize, is_concrete, validate_inputs
-from .quadrature import DEFAULT_NODES
+from .quadrature import DEFAULT_NODES, arc_rule, segment_nodes
 from .roots import increasing_root
 from .soil_mechanics import bekker_modulus, safe_power
 
 __all__ = ["StaticState", "static_sinkage", "solve_static"]
+
+#: The log-space brackets span exp(-20) ~ 2e-9 of the upper angle (far below any root in the box).
+_LOG_BRACKET = 20.0
 
 
 @jax.tree_util.register_dataclass
@@ -73,32 +78,50 @@ class StaticState:
         return self.status == 0
 
 
+def _log_tolerance(x) -> float:
+    """Absolute tolerance of a log-angle iteration: 32 machine epsilons of the angle, relatively."""
+    return 32.0 * float(jnp.finfo(jnp.result_type(x)).eps)
+
+
 def _flexible_balance(wheel: Wheel, soil: Soil, load, nodes: int):
     radius = wheel.radius
     eq_width = wheel.equivalent_width
     modulus = bekker_modulus(soil.kc, soil.kphi, eq_width)
+    rule = arc_rule(soil.n, segment_nodes(nodes)[2], 1, jnp.result_type(radius))
+    inverse_n = 1.0 / soil.n
 
     def state(flat_angle):
-        deformation = deformation_from_flat_angle(flat_angle, radius)
+        half_sin = sin_small(0.5 * flat_angle)          # theta_c/2 <= pi/4
+        half_tan = half_sin / jnp.sqrt(1.0 - half_sin * half_sin)
+        deformation = 2.0 * radius * half_sin * half_sin
         flat_force = hard_ground_load(deformation, wheel.k1, wheel.k2)
-        pressure = (wheel.k1 + wheel.k2 * deformation) * jnp.tan(0.5 * flat_angle) / (2.0 * eq_width)
-        sinkage = safe_power(pressure / modulus, 1.0 / soil.n)
-        entry_angle, below_axle = angle_from_height(deformation + sinkage, radius)
-        arc = arc_nodes(entry_angle, flat_angle, soil.n, nodes)
-        arc_force = eq_width * radius * arc_normal_cos(arc, modulus, radius, soil.n)
-        return dict(deformation=deformation, sinkage=sinkage, entry_angle=entry_angle,
+        pressure = (wheel.k1 + wheel.k2 * deformation) * half_tan / (2.0 * eq_width)
+        sinkage = safe_power(pressure / modulus, inverse_n)
+        entry = edge_from_height(deformation + sinkage, radius)
+        length = jnp.maximum(entry.angle - flat_angle, 0.0)
+        arc_force = eq_width * radius * arc_support(entry.cos, entry.sin, length, rule, modulus, radius, soil.n)
+        # l_t = 2 r sin(theta_c) = 4 r sin(theta_c/2) cos(theta_c/2) (Eq. 7), from the half angle.
+        flat_len = 4.0 * radius * half_sin * jnp.sqrt(1.0 - half_sin * half_sin)
+        return dict(deformation=deformation, sinkage=sinkage, entry_angle=entry.angle,
                     flat_force=flat_force, arc_force=arc_force, pressure=pressure,
-                    below_axle=below_axle)
+                    below_axle=entry.below_axle, flat_length=flat_len)
 
-    def residual(flat_angle):
-        s = state(flat_angle)
-        return (2.0 * s["arc_force"] + s["flat_force"] - load) / load
+    def residual(log_flat_angle):
+        s = state(jnp.exp(log_flat_angle))
+        return jnp.log((2.0 * s["arc_force"] + s["flat_force"]) / load)
 
     # Deformation at which the flat section alone carries the load: W1(d_W) = W.
     k1, k2 = wheel.k1, wheel.k2
     full_deformation = 2.0 * load / (k1 + jnp.sqrt(k1 * k1 + 4.0 * k2 * load))
     upper, fits = angle_from_height(full_deformation, radius)
-    flat_angle, info = increasing_root(residual, jnp.zeros_like(upper), upper, 0.6 * upper)
+    # Solved for log(theta_c) with the residual log((2 F1 + W1)/W): the supports are close to
+    # power laws of theta_c, so the residual is close to linear and Newton from theta_W (where
+    # the first evaluation is also the bracket check) converges in <= 7 steps over the design
+    # box (docs/performance.md); same root as 2 F1 + W1 = W.
+    log_upper = jnp.log(upper)
+    log_flat_angle, info = increasing_root(residual, log_upper - _LOG_BRACKET, log_upper, log_upper,
+                                           atol=_log_tolerance(log_upper), start_at_upper=True)
+    flat_angle = jnp.exp(log_flat_angle)
     s = state(flat_angle)
     status = jnp.where(fits | info.bracketed, 0, st.NO_STATIC_EQUILIBRIUM)
     status |= jnp.where(s["below_axle"], 0, st.SOIL_ABOVE_AXLE_STATIC)
@@ -108,7 +131,7 @@ def _flexible_balance(wheel: Wheel, soil: Soil, load, nodes: int):
         sinkage=s["sinkage"],
         entry_angle=s["entry_angle"],
         flat_angle=flat_angle,
-        flat_length=flat_length(flat_angle, radius),
+        flat_length=s["flat_length"],
         ground_pressure=s["pressure"],
         arc_force=s["arc_force"],
         flat_force=s["flat_force"],
@@ -123,17 +146,29 @@ def _rigid_balance(wheel: Wheel, soil: Soil, load, nodes: int):
     eq_width = wheel.equivalent_width
     modulus = bekker_modulus(soil.kc, soil.kphi, eq_width)
     zero = jnp.zeros_like(radius * load)
+    rule = arc_rule(soil.n, segment_nodes(nodes)[2], 1, jnp.result_type(radius))
 
     def arc_force(entry_angle):
-        arc = arc_nodes(entry_angle, zero, soil.n, nodes)
-        return eq_width * radius * arc_normal_cos(arc, modulus, radius, soil.n)
+        half_sin = sin_small(0.5 * entry_angle)       # theta_1/2 <= pi/4
+        half_cos = jnp.sqrt(1.0 - half_sin * half_sin)
+        cos_e = 1.0 - 2.0 * half_sin * half_sin
+        sin_e = 2.0 * half_sin * half_cos
+        return eq_width * radius * arc_support(cos_e, sin_e, entry_angle, rule, modulus, radius, soil.n)
 
-    def residual(entry_angle):
-        return (2.0 * arc_force(entry_angle) - load) / load
+    def residual(log_entry_angle):
+        return jnp.log(2.0 * arc_force(jnp.exp(log_entry_angle)) / load)
 
-    upper = jnp.full_like(zero, 0.5 * jnp.pi)
-    entry_angle, info = increasing_root(residual, zero, upper, jnp.full_like(zero, 0.3))
-    sinkage = deformation_from_flat_angle(entry_angle, radius)
+    # log-space as for the flexible wheel, started from the small-angle estimate
+    # W ~ 2 B* k r^(n+1) theta_1^(2n+1) 2^-n / (1 + n/2).
+    n = soil.n
+    estimate = (load * 2.0**n * (1.0 + 0.5 * n) / (2.0 * eq_width * modulus * radius ** (n + 1.0))) ** (1.0 / (2.0 * n + 1.0))
+    log_upper = jnp.full_like(zero, math.log(0.5 * math.pi))
+    guess = jnp.clip(jnp.log(estimate), log_upper - 0.5 * _LOG_BRACKET, log_upper)
+    log_entry_angle, info = increasing_root(residual, log_upper - _LOG_BRACKET, log_upper, guess,
+                                            atol=_log_tolerance(log_upper))
+    entry_angle = jnp.exp(log_entry_angle)
+    half_sin = sin_small(0.5 * entry_angle)
+    sinkage = 2.0 * radius * half_sin * half_sin          # r (1 - cos theta_1)
     status = jnp.where(info.bracketed, 0, st.SOIL_ABOVE_AXLE_STATIC)
     status |= jnp.where(info.converged | ~info.bracketed, 0, st.NOT_CONVERGED)
     return StaticState(

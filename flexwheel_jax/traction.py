@@ -17,18 +17,19 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike
 
 from . import status as st
-from .contact import flat_shear_integral, front_arc, rear_arc
-from .geometry import angle_from_height
+from .contact import ContactRule, contact_sums, flat_shear, front_displacement_at_flat, rules
+from .geometry import edge_from_height
 from .params import Soil, Wheel, canonicalize, is_concrete, validate_inputs
 from .quadrature import DEFAULT_NODES
 from .roots import increasing_root
-from .soil_mechanics import passive_factor, safe_power, terzaghi_factors
+from .soil_mechanics import friction_terms, passive_factor, safe_power
 from .static import StaticState, broadcast_map, solve_static
 
 __all__ = [
@@ -95,50 +96,84 @@ def bulldozing_resistance(width, entry_angle, sinkage, static_sinkage, soil: Soi
           + pi l^3 gamma (90 - phi_deg)/540 + c pi l^2/180 + c l^2 tan(45 deg + phi/2),
     l = z_e tan^2(45 deg - phi/2) (the static sinkage, Eq. 30).
     """
+    return _bulldozing(width, jnp.cos(entry_angle), jnp.sin(entry_angle), sinkage, static_sinkage, soil,
+                       friction_terms(soil.phi))
+
+
+def _bulldozing(width, entry_cos, entry_sin, sinkage, static_sinkage, soil: Soil, terms) -> Array:
+    """`bulldozing_resistance` with cos/sin of theta_1 and the friction-angle terms given.
+
+    sin(theta_1 + phi) / (sin theta_1 cos phi) = 1 + tan(phi) cos(theta_1)/sin(theta_1).
+    """
     phi, c, gamma = soil.phi, soil.c, soil.unit_weight
-    factors = terzaghi_factors(phi)
-    wedge = width * jnp.sin(entry_angle + phi) / (2.0 * jnp.sin(entry_angle) * jnp.cos(phi))
-    front = wedge * (2.0 * sinkage * c * factors["K_c"] + gamma * sinkage**2 * factors["K_gamma"])
-    fracture = static_sinkage * jnp.tan(0.25 * jnp.pi - 0.5 * phi) ** 2
+    wedge = 0.5 * width * (1.0 + terms["tan_phi"] * entry_cos / entry_sin)
+    front = wedge * (2.0 * sinkage * c * terms["K_c"] + gamma * sinkage**2 * terms["K_gamma"])
+    fracture = static_sinkage * terms["tan_down"] ** 2
     phi_deg = phi * (180.0 / math.pi)
     sides = (jnp.pi * fracture**3 * gamma * (90.0 - phi_deg) / 540.0
              + c * jnp.pi * fracture**2 / 180.0
-             + c * fracture**2 * jnp.tan(0.25 * jnp.pi + 0.5 * phi))
+             + c * fracture**2 * terms["tan_up"])
     return front + sides
 
 
 def tread_thrust(width, lug_height, surcharge, soil: Soil) -> Array:
     """Passive thrust of one tread strip F_p = B (gamma h^2 N_phi/2 + q h N_phi + 2 c h N_phi) (N), Eq. 32–33."""
-    n_phi = passive_factor(soil.phi)
+    return _tread(width, lug_height, surcharge, soil, passive_factor(soil.phi))
+
+
+def _tread(width, lug_height, surcharge, soil: Soil, n_phi) -> Array:
     h = lug_height
     return width * n_phi * (0.5 * soil.unit_weight * h * h + surcharge * h + 2.0 * soil.c * h)
 
 
-def _contact(static: StaticState, wheel: Wheel, soil: Soil, slip, sinkage, nodes: int):
-    """Contact forces for a trial dynamic sinkage z' (m)."""
+class _Setup(NamedTuple):
+    """Everything of one operating point that does not depend on the dynamic sinkage."""
+
+    contact: ContactRule
+    terms: dict
+    flat_cos: Array
+    flat_sin: Array
+
+
+def _setup(static: StaticState, wheel: Wheel, soil: Soil, nodes: int) -> _Setup:
+    dtype = jnp.result_type(static.deformation)
+    contact, _ = rules(soil.n, nodes, dtype)
+    radius = wheel.radius
+    # cos theta_c = 1 - d/r and sin theta_c = l_t/(2r) (Eq. 7, 10): no trigonometric call.
+    return _Setup(contact=contact, terms=friction_terms(soil.phi),
+                  flat_cos=1.0 - static.deformation / radius, flat_sin=static.flat_length / (2.0 * radius))
+
+
+def _contact(static: StaticState, wheel: Wheel, soil: Soil, slip, sinkage, setup: _Setup):
+    """Contact forces for a trial dynamic sinkage z' (m): both arcs on one node array, plus BC in closed form."""
     radius = wheel.radius
     eq_width = wheel.equivalent_width
     k = static.modulus
-    entry_angle, below_axle = angle_from_height(static.deformation + sinkage, radius)
-    exit_angle, _ = angle_from_height(static.deformation + wheel.rebound * sinkage, radius)
-    common = dict(slip=slip, radius=radius, modulus=k, n=soil.n, c=soil.c, phi=soil.phi, K=soil.K, nodes=nodes)
-    front = front_arc(entry_angle, static.flat_angle, **common)
-    rear_start = front.displacement_at_flat + slip * static.flat_length
-    rear = rear_arc(exit_angle, static.flat_angle, displacement_at_rear_flat=rear_start, **common)
+    tan_phi = setup.terms["tan_phi"]
+    advance = 1.0 - slip
+    entry = edge_from_height(static.deformation + sinkage, radius)
+    exit_ = edge_from_height(static.deformation + wheel.rebound * sinkage, radius)
+    front_length = jnp.maximum(entry.angle - static.flat_angle, 0.0)
+    rear_length = jnp.maximum(exit_.angle - static.flat_angle, 0.0)
+    at_flat = front_displacement_at_flat(entry.cos, entry.sin, front_length, setup.flat_cos, setup.flat_sin,
+                                         slip, radius)                           # j_B
+    rear_start = at_flat + slip * static.flat_length                             # j_C = j_B + i l_t
+    sums = contact_sums((entry.cos, entry.sin, front_length), (exit_.cos, exit_.sin, rear_length), slip, radius, k,
+                        soil.n, soil.c, tan_phi, soil.K,
+                        front_offset=-radius * advance * entry.sin,
+                        rear_offset=rear_start + radius * (rear_length + advance * setup.flat_sin),
+                        contact=setup.contact)
     flat_stress = k * safe_power(sinkage, soil.n)
-    flat = flat_shear_integral(flat_stress, front.displacement_at_flat, slip, static.flat_length,
-                               soil.c, soil.phi, soil.K)
+    flat = flat_shear(flat_stress, at_flat, slip, static.flat_length, soil.c, tan_phi, soil.K)
     arm = eq_width * radius
     return dict(
-        entry_angle=entry_angle,
-        exit_angle=exit_angle,
-        below_axle=below_axle,
+        entry=entry,
+        exit_angle=exit_.angle,
         flat_stress=flat_stress,
-        compaction=arm * (front.normal_sin - rear.normal_sin),
-        thrust=arm * (front.shear_cos + rear.shear_cos) + eq_width * flat,
-        torque=arm * radius * (front.shear + rear.shear) + arm * jnp.cos(static.flat_angle) * flat,
-        vertical=arm * (front.normal_cos + front.shear_sin) + static.flat_force
-        + arm * (rear.normal_cos - rear.shear_sin),
+        compaction=arm * sums.normal_sin,                                         # Eq. 26
+        thrust=arm * sums.shear_cos + eq_width * flat,                             # Eq. 31
+        torque=arm * radius * sums.shear + arm * setup.flat_cos * flat,            # Eq. 36
+        vertical=arm * (sums.normal_cos + sums.shear_sin) + static.flat_force,     # Eq. 25
     )
 
 
@@ -149,27 +184,31 @@ def traction_from_static(static: StaticState, wheel: Wheel, soil: Soil, load, sl
     Scalar inputs only (batch with `jax.vmap`); used by `traction` and by sweeps, which
     solve the static balance once per geometry and reuse it for every slip.
     """
+    if sinkage_model not in SINKAGE_MODELS:
+        raise ValueError(f"sinkage_model = {sinkage_model!r} is not one of {SINKAGE_MODELS}")
+    setup = _setup(static, wheel, soil, nodes)
     flag = jnp.zeros((), jnp.int32)
     if sinkage_model == "lyasko":
         sinkage = lyasko_sinkage(static.sinkage, slip)
-    elif sinkage_model == "equilibrium":
+    else:
         def residual(z):
-            return (_contact(static, wheel, soil, slip, z, nodes)["vertical"] - load) / load
+            return (_contact(static, wheel, soil, slip, z, setup)["vertical"] - load) / load
 
         upper = jnp.maximum(wheel.radius - static.deformation, 0.0)
         guess = jnp.minimum(lyasko_sinkage(static.sinkage, slip), 0.9 * upper)
-        sinkage, info = increasing_root(residual, jnp.zeros_like(upper), upper, guess)
+        # The residual is relative to the load: |F| <= 16 eps is its rounding floor.
+        sinkage, info = increasing_root(residual, jnp.zeros_like(upper), upper, guess,
+                                        ftol=16.0 * float(jnp.finfo(jnp.result_type(upper)).eps))
         flag = jnp.where(info.bracketed, 0, st.NO_DYNAMIC_EQUILIBRIUM)
         flag |= jnp.where(info.converged | ~info.bracketed, 0, st.NOT_CONVERGED)
-    else:
-        raise ValueError(f"sinkage_model = {sinkage_model!r} is not one of {SINKAGE_MODELS}")
-    forces = _contact(static, wheel, soil, slip, sinkage, nodes)
-    flag |= jnp.where(forces["below_axle"], 0, st.SOIL_ABOVE_AXLE)
-    bulldozing = bulldozing_resistance(wheel.width, forces["entry_angle"], sinkage, static.sinkage, soil)
-    tread = tread_thrust(wheel.width, wheel.lug_height, forces["flat_stress"], soil)
+    forces = _contact(static, wheel, soil, slip, sinkage, setup)
+    entry = forces["entry"]
+    flag |= jnp.where(entry.below_axle, 0, st.SOIL_ABOVE_AXLE)
+    bulldozing = _bulldozing(wheel.width, entry.cos, entry.sin, sinkage, static.sinkage, soil, setup.terms)
+    tread = _tread(wheel.width, wheel.lug_height, forces["flat_stress"], soil, setup.terms["N_phi"])
     return Traction(
         sinkage=sinkage,
-        entry_angle=forces["entry_angle"],
+        entry_angle=entry.angle,
         exit_angle=forces["exit_angle"],
         flat_angle=static.flat_angle,
         deformation=static.deformation,

@@ -5,7 +5,6 @@ must agree with differences of the converged model for every wheel field, soil f
 load and slip, for both sinkage models and both wheel kinds.
 """
 
-import functools
 
 import jax
 import jax.numpy as jnp

@@ -43,3 +43,45 @@ def test_float32_weights():
     assert weights.dtype == jnp.float32
     s, _ = gauss_legendre(32, jnp.float32)
     assert float(weights @ s**1.03) == pytest.approx(1.0 / 2.03, rel=1e-5)
+
+
+@pytest.mark.parametrize("grading", [1, 2, 3])
+@pytest.mark.parametrize("n", [0.5, 1.03, 1.5])
+def test_graded_rule_is_exact_for_its_two_integrand_classes(grading, n):
+    """arc_rule: smooth weights integrate polynomials of v (s = v^p), reduced singular weights s^n times them."""
+    from flexwheel_jax.quadrature import arc_rule
+
+    rule = arc_rule(jnp.asarray(n), 12, grading, jnp.float64)
+    s = np.asarray(rule.s)
+    for degree in (0, 1, 4):
+        # smooth part: integral_0^1 s^degree ds = 1/(degree+1), exact while p*degree + p - 1 < 2N
+        assert float(rule.smooth @ s**degree) == pytest.approx(1.0 / (degree + 1.0), rel=1e-13)
+        # singular part: the weights multiply f/s^n, here f = s^(n + degree)
+        assert float(rule.singular @ s**degree) == pytest.approx(1.0 / (n + degree + 1.0), rel=1e-13)
+
+
+def test_graded_rule_resolves_a_boundary_layer_better_than_the_plain_rule():
+    """The Janosi-type layer 1 - exp(-s/eps) at s = 0: the graded rule (p = 2) gains digits at equal nodes."""
+    from flexwheel_jax.quadrature import arc_rule
+
+    n, eps = 1.03, 0.01
+    f = lambda x: (1.0 - np.exp(-x / eps)) * np.cos(x)
+    split = 20.0 * eps        # adaptive quadrature on the layer and beyond it
+    reference = sum(quad(lambda x: f(x) * x**n, a, b, epsabs=0.0, epsrel=1e-13, limit=200)[0]
+                    for a, b in ((0.0, split), (split, 1.0)))
+    errors = {}
+    for grading in (1, 2):
+        rule = arc_rule(jnp.asarray(n), 24, grading, jnp.float64)
+        errors[grading] = abs(float(rule.singular @ f(np.asarray(rule.s))) - reference) / reference
+    assert errors[2] < 1e-11                 # measured 1.5e-13 (plain rule: 1.1e-9)
+    assert errors[2] < errors[1] / 100.0
+
+
+def test_graded_rule_weights_are_differentiable_in_the_exponent():
+    from flexwheel_jax.quadrature import arc_rule
+
+    def integral(n):
+        rule = arc_rule(n, 16, 2, jnp.float64)
+        return rule.singular @ rule.s**2          # integral s^(n+2) = 1/(n+3)
+
+    assert float(jax.grad(integral)(jnp.asarray(1.03))) == pytest.approx(-1.0 / 4.03**2, rel=1e-10)
