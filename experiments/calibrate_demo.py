@@ -20,8 +20,6 @@ Example:  python experiments/calibrate_demo.py --noise 0.05 --rows 24
 
 from __future__ import annotations
 
-import argparse
-import csv
 import json
 import math
 import time
@@ -31,24 +29,21 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 import flexwheel_jax as fw  # noqa: E402
+from flexwheel_jax import plotting as fp  # noqa: E402
 from flexwheel_jax import sensitivity as sens  # noqa: E402
 from flexwheel_jax.calibrate import DATA_QUANTITIES, calibrate  # noqa: E402
 
-DEFAULT_OUT = Path(__file__).resolve().parent / "out"
 LABELS = {"sinkage": ("sinkage z'", "mm", 1000.0), "drawbar_pull": ("drawbar pull DP", "N", 1.0),
           "torque": ("torque T", "N·m", 1.0)}
 
 
 def parse_args(argv=None):
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
-                                formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
+    p = fp.script_parser(__doc__.split("\n\n")[0], epilog=__doc__,
+                         out_help="output directory (default experiments/out/)",
+                         quick_help="8 slips (smoke test)")
     p.add_argument("--params", nargs="+", default=["lam", "rebound"], help="Wheel/Soil fields to fit")
     p.add_argument("--true", nargs="*", default=[], metavar="NAME=VALUE",
                    help="true values (SI) of fitted parameters; defaults lam=0.68 rebound=0.42, others +10 %%")
@@ -60,8 +55,6 @@ def parse_args(argv=None):
     p.add_argument("--missing", type=float, default=0.1, help="fraction of measurement cells left empty")
     p.add_argument("--seed", type=int, default=0, help="noise seed")
     p.add_argument("--sinkage-model", choices=fw.SINKAGE_MODELS, default="lyasko")
-    p.add_argument("--quick", action="store_true", help="8 slips (smoke test)")
-    p.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output directory (default experiments/out/)")
     args = p.parse_args(argv)
     if args.quick:
         args.rows = min(args.rows, 8)
@@ -106,19 +99,17 @@ def synthetic_data(args, wheel, soil) -> dict[str, np.ndarray]:
     return data
 
 
-def write_data_csv(path: Path, data: dict[str, np.ndarray], load: float) -> None:
-    with open(path, "w", newline="") as handle:
-        writer = csv.writer(handle)
-        writer.writerow(["slip", *DATA_QUANTITIES, "load"])
-        for i in range(data["slip"].shape[0]):
-            cells = [repr(float(data["slip"][i]))]
-            cells += ["" if math.isnan(data[q][i]) else repr(float(data[q][i])) for q in DATA_QUANTITIES]
-            writer.writerow(cells + [repr(load)])
+def write_data_csv(path: Path, data: dict[str, np.ndarray], load: float) -> Path:
+    """Soil-bin measurements as `fw.calibrate` reads them: slip, quantities (NaN -> empty cell), load."""
+    columns = {"slip": data["slip"]}
+    columns.update({q: [None if math.isnan(v) else v for v in data[q]] for q in DATA_QUANTITIES})
+    columns["load"] = np.full(data["slip"].shape[0], float(load))
+    return fp.write_csv(path, columns, significant_digits=None)
 
 
 def plot_fit(path: Path, result, truth_curves, start_curves, fine_slips, title: str) -> None:
     fitted = model_curves(result.wheel, result.soil, result.load, fine_slips, result.sinkage_model)
-    fig, axes = plt.subplots(1, 3, figsize=(16, 5))
+    fig, axes = fp.plt.subplots(1, 3, figsize=(16, 5))
     for q, ax in zip(DATA_QUANTITIES, axes):
         label, unit, factor = LABELS[q]
         ax.plot(result.data["slip"], result.data[q] * factor, "ko", ms=5, label="synthetic data")
@@ -131,14 +122,12 @@ def plot_fit(path: Path, result, truth_curves, start_curves, fine_slips, title: 
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=130)
-    plt.close(fig)
+    fp.save_figure(fig, path)
 
 
 def main(argv=None) -> int:
     args = parse_args(argv)
-    args.out.mkdir(parents=True, exist_ok=True)
+    out = fp.output_dir(args.out)
     start_wheel, soil = fw.REFERENCE_WHEEL, fw.JLU_M1
     unknown = [p for p in args.params if p not in sens.WHEEL_FIELDS + sens.SOIL_FIELDS]
     if unknown:
@@ -147,8 +136,7 @@ def main(argv=None) -> int:
     true_wheel, true_soil = split(truth, start_wheel, soil)
 
     data = synthetic_data(args, true_wheel, true_soil)
-    data_path = args.out / "calibration_synthetic_data.csv"
-    write_data_csv(data_path, data, args.load)
+    data_path = write_data_csv(out / "calibration_synthetic_data.csv", data, args.load)
 
     started = time.perf_counter()
     result = calibrate(data_path, start_wheel, soil, args.load, params=tuple(args.params),
@@ -179,13 +167,13 @@ def main(argv=None) -> int:
     fine = np.linspace(args.slip_min, args.slip_max, 60)
     truth_curves = model_curves(true_wheel, true_soil, args.load, fine, args.sinkage_model)
     start_curves = model_curves(start_wheel, soil, args.load, fine, args.sinkage_model)
-    fig_path = args.out / "calibration_fit.png"
+    fig_path = out / "calibration_fit.png"
     fitted_text = ", ".join(f"{n} = {result.values[n]:.4g} ± {result.stderr[n]:.2g} (true {truth[n]:.4g})"
                             for n in result.parameters)
     plot_fit(fig_path, result, truth_curves, start_curves, fine,
              f"Calibration to synthetic soil-bin data (W = {args.load:g} N): {fitted_text}")
 
-    json_path = args.out / "calibration_fit.json"
+    json_path = out / "calibration_fit.json"
     json_path.write_text(json.dumps(dict(
         parameters=list(result.parameters), true=truth, initial=result.initial, fitted=result.values,
         stderr=result.stderr, abs_z=z, recovered_within_3_stderr=recovered,

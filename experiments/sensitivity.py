@@ -16,68 +16,58 @@ Example:  python experiments/sensitivity.py            (reference wheel D 1.0 m,
 
 from __future__ import annotations
 
-import argparse
-import csv
 import time
-from pathlib import Path
 
 import jax
 
 jax.config.update("jax_enable_x64", True)
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 import flexwheel_jax as fw  # noqa: E402
+from flexwheel_jax import plotting as fp  # noqa: E402
 from flexwheel_jax import sensitivity as sens  # noqa: E402
 
 LABELS = {"drawbar_pull": "drawbar pull DP", "sinkage": "sinkage z'", "torque": "torque T"}
-DEFAULT_OUT = Path(__file__).resolve().parent / "out"
 
 
 def parse_args(argv=None):
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
-                                formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
-    p.add_argument("--diameter", type=float, default=1.0, help="wheel diameter D (m)")
-    p.add_argument("--width", type=float, default=0.3, help="wheel width B (m)")
-    p.add_argument("--lam", type=float, default=0.75, help="equivalent-width coefficient lambda (-)")
-    p.add_argument("--load", type=float, default=4000.0, help="vertical wheel load W (N)")
-    p.add_argument("--slip", type=float, default=0.2, help="slip ratio i of the design point (-)")
-    p.add_argument("--gravity", type=float, default=9.81, help="gravity of the soil environment (m/s^2)")
-    p.add_argument("--sinkage-model", choices=fw.SINKAGE_MODELS, default="lyasko")
+    p = fp.script_parser(__doc__.split("\n\n")[0], epilog=__doc__,
+                         out_help="output directory (default experiments/out/)",
+                         quick_help="small slip grid (smoke test)")
+    fp.add_design_point(p)
     p.add_argument("--slip-min", type=float, default=0.05, help="smallest slip of the slip curves (-)")
     p.add_argument("--slip-max", type=float, default=0.8, help="largest slip of the slip curves (-)")
     p.add_argument("--slip-points", type=int, default=64, help="number of slips in the slip curves")
     p.add_argument("--perturbation", type=float, default=0.1,
                    help="relative parameter change of the tornado chart (0.1 = -/+ 10 %%)")
     p.add_argument("--top", type=int, default=8, help="parameters shown per panel of the slip plot")
-    p.add_argument("--quick", action="store_true", help="small slip grid (smoke test)")
-    p.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output directory (default experiments/out/)")
     args = p.parse_args(argv)
     if args.quick:
         args.slip_points = min(args.slip_points, 8)
     return args
 
 
-def reference_table(point: sens.Sensitivity) -> list[dict]:
-    rows = []
-    for j, name in enumerate(point.parameters):
-        row = {"parameter": name, "unit": sens.PARAMETER_UNITS[name], "value": float(point.parameter[j])}
-        for k, q in enumerate(point.quantities):
-            row[f"d_{q}_d_p"] = float(point.derivative[k, j])
-            row[f"elasticity_{q}"] = float(point.elasticity[k, j])
-        rows.append(row)
-    return rows
+def reference_table(point: sens.Sensitivity) -> dict[str, list]:
+    """Columns of the design-point table: one row per parameter (value, unit, dy/dp, elasticity)."""
+    columns = {"parameter": list(point.parameters),
+               "unit": [sens.PARAMETER_UNITS[name] for name in point.parameters],
+               "value": np.asarray(point.parameter, float)}
+    for k, q in enumerate(point.quantities):
+        columns[f"d_{q}_d_p"] = np.asarray(point.derivative[k], float)
+        columns[f"elasticity_{q}"] = np.asarray(point.elasticity[k], float)
+    return columns
 
 
-def write_csv(path: Path, rows: list[dict]) -> None:
-    with open(path, "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
+def slip_table(slips, curve: sens.Sensitivity) -> dict[str, np.ndarray]:
+    """Columns of the slip table: slip, status, every output, then every output's elasticities."""
+    columns = {"slip": np.asarray(slips, float), "status": np.asarray(curve.status, int)}
+    for k, q in enumerate(curve.quantities):
+        columns[q] = np.asarray(curve.value[:, k], float)
+    for k, q in enumerate(curve.quantities):
+        for j, name in enumerate(curve.parameters):
+            columns[f"elasticity_{q}_{name}"] = np.asarray(curve.elasticity[:, k, j], float)
+    return columns
 
 
 def tornado_changes(wheel, soil, load, slip, model, perturbation):
@@ -96,7 +86,7 @@ def tornado_changes(wheel, soil, load, slip, model, perturbation):
 
 
 def plot_tornado(path, point, low, high, ok, perturbation, title):
-    fig, axes = plt.subplots(1, 3, figsize=(16, 6.5))
+    fig, axes = fp.plt.subplots(1, 3, figsize=(16, 6.5))
     for k, (q, ax) in enumerate(zip(point.quantities, axes)):
         unit = sens.QUANTITY_UNITS[q]
         scale = 1000.0 if q == "sinkage" else 1.0
@@ -119,13 +109,11 @@ def plot_tornado(path, point, low, high, ok, perturbation, title):
         ax.grid(axis="x", alpha=0.3)
         ax.legend(loc="lower right", fontsize=8)
     fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=130)
-    plt.close(fig)
+    fp.save_figure(fig, path)
 
 
 def plot_vs_slip(path, slips, curve: sens.Sensitivity, reference: sens.Sensitivity, top, load, title):
-    fig, axes = plt.subplots(1, 3, figsize=(16, 5.2), sharex=True)
+    fig, axes = fp.plt.subplots(1, 3, figsize=(16, 5.2), sharex=True)
     valid = np.asarray(curve.valid)
     for k, (q, ax) in enumerate(zip(curve.quantities, axes)):
         elasticity = np.array(curve.elasticity[:, k, :])
@@ -144,14 +132,12 @@ def plot_vs_slip(path, slips, curve: sens.Sensitivity, reference: sens.Sensitivi
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8, ncol=2)
     fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=130)
-    plt.close(fig)
+    fp.save_figure(fig, path)
 
 
 def main(argv=None) -> int:
     args = parse_args(argv)
-    args.out.mkdir(parents=True, exist_ok=True)
+    out = fp.output_dir(args.out)
     wheel = fw.Wheel(diameter=args.diameter, width=args.width, lam=args.lam)
     soil = fw.JLU_M1.replace(gravity=args.gravity)
     fw.validate_inputs(wheel, soil, args.load, args.slip)
@@ -179,30 +165,17 @@ def main(argv=None) -> int:
               f"{e[0]:>9.4f} {e[1]:>11.4f} {e[2]:>10.4f}")
     print(f"  (computed in {elapsed:.1f} s including compilation)")
 
-    written = []
-    path = args.out / "sensitivity_reference.csv"
-    write_csv(path, reference_table(point))
-    written.append(path)
+    written = [
+        fp.write_csv(out / "sensitivity_reference.csv", reference_table(point), significant_digits=None),
+        fp.write_csv(out / "sensitivity_vs_slip.csv", slip_table(slips, curve), significant_digits=None),
+    ]
 
-    rows = []
-    for i, slip in enumerate(slips):
-        row = {"slip": float(slip), "status": int(curve.status[i])}
-        for k, q in enumerate(curve.quantities):
-            row[q] = float(curve.value[i, k])
-        for k, q in enumerate(curve.quantities):
-            for j, name in enumerate(curve.parameters):
-                row[f"elasticity_{q}_{name}"] = float(curve.elasticity[i, k, j])
-        rows.append(row)
-    path = args.out / "sensitivity_vs_slip.csv"
-    write_csv(path, rows)
-    written.append(path)
-
-    path = args.out / "sensitivity_vs_slip.png"
+    path = out / "sensitivity_vs_slip.png"
     plot_vs_slip(path, slips, curve, point, args.top, args.load,
                  f"Elasticities across slip: {design}, {args.sinkage_model} sinkage")
     written.append(path)
 
-    path = args.out / "sensitivity_tornado.png"
+    path = out / "sensitivity_tornado.png"
     plot_tornado(path, point, low, high, ok, args.perturbation,
                  f"Tornado: each parameter -/+ {100 * args.perturbation:g} % at {design}, slip {args.slip:g}")
     written.append(path)

@@ -19,8 +19,6 @@ Example:  python experiments/uncertainty.py                    (100,000 draws, c
 
 from __future__ import annotations
 
-import argparse
-import csv
 import json
 import time
 from pathlib import Path
@@ -29,38 +27,26 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 import flexwheel_jax as fw  # noqa: E402
+from flexwheel_jax import plotting as fp  # noqa: E402
 from flexwheel_jax import sensitivity as sens  # noqa: E402
-
-DEFAULT_OUT = Path(__file__).resolve().parent / "out"
 
 
 def parse_args(argv=None):
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
-                                formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
+    p = fp.script_parser(__doc__.split("\n\n")[0], epilog=__doc__,
+                         out_help="output directory (default experiments/out/)",
+                         quick_help="2,000 draws (smoke test)")
     p.add_argument("--samples", type=int, default=100_000, help="number of Monte Carlo draws")
     p.add_argument("--cov", type=float, default=0.1, help="coefficient of variation of every perturbed field (-)")
     p.add_argument("--fields", nargs="+", default=list(sens.UNCERTAIN_SOIL_FIELDS),
                    help="fields to perturb (Soil or Wheel float fields)")
     p.add_argument("--seed", type=int, default=0, help="PRNG seed")
-    p.add_argument("--diameter", type=float, default=1.0, help="wheel diameter D (m)")
-    p.add_argument("--width", type=float, default=0.3, help="wheel width B (m)")
-    p.add_argument("--lam", type=float, default=0.75, help="equivalent-width coefficient lambda (-)")
-    p.add_argument("--load", type=float, default=4000.0, help="vertical wheel load W (N)")
-    p.add_argument("--slip", type=float, default=0.2, help="design slip ratio i (-)")
-    p.add_argument("--gravity", type=float, default=9.81, help="gravity of the soil environment (m/s^2)")
-    p.add_argument("--sinkage-model", choices=fw.SINKAGE_MODELS, default="lyasko")
+    fp.add_design_point(p, slip_help="design slip ratio i (-)")
     p.add_argument("--chunk-size", type=int, default=sens.OUTPUT_BATCH, help="draws per vmapped call")
     p.add_argument("--bins", type=int, default=120, help="histogram bins")
     p.add_argument("--save-samples", action="store_true", help="also write every draw to a CSV")
-    p.add_argument("--quick", action="store_true", help="2,000 draws (smoke test)")
-    p.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output directory (default experiments/out/)")
     args = p.parse_args(argv)
     if args.quick:
         args.samples = min(args.samples, 2000)
@@ -81,7 +67,7 @@ def plot_histogram(path: Path, summary: sens.MonteCarloSummary, bins: int, title
     # 0.2 % quantile and the draws below it are counted in the legend.
     lower = float(np.quantile(dp, 0.002))
     below = int(np.count_nonzero(dp < lower))
-    fig, ax = plt.subplots(figsize=(9, 5.5))
+    fig, ax = fp.plt.subplots(figsize=(9, 5.5))
     ax.hist(dp, bins=bins, range=(lower, float(dp.max())), density=True, color="tab:blue", alpha=0.7,
             label=f"{summary.valid_count:,} valid draws ({below} below {lower:.0f} N not shown)")
     q = summary.drawbar_pull.quantiles
@@ -96,14 +82,35 @@ def plot_histogram(path: Path, summary: sens.MonteCarloSummary, bins: int, title
     ax.set_title(title)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="upper left")
-    fig.tight_layout()
-    fig.savefig(path, dpi=130)
-    plt.close(fig)
+    fp.save_figure(fig, path)
+
+
+def quantile_table(summary: sens.MonteCarloSummary) -> dict[str, list]:
+    """Columns of the statistics table: one row per quantity, then a row for P(DP < 0).
+
+    The P(DP < 0) row carries the probability in `mean` and its standard error in `std`;
+    its other statistics are None (empty cells).
+    """
+    probs = sorted(summary.drawbar_pull.quantiles)
+    stats = [getattr(summary, q) for q in sens.QUANTITIES]
+    rows = len(stats) + 1
+    return {
+        "quantity": [*sens.QUANTITIES, "P(drawbar_pull<0)"],
+        "unit": [*(sens.QUANTITY_UNITS[q] for q in sens.QUANTITIES), "-"],
+        "nominal": [*(summary.nominal[q] for q in sens.QUANTITIES), None],
+        "mean": [*(s.mean for s in stats), summary.probability_negative_drawbar_pull],
+        "std": [*(s.std for s in stats), summary.probability_negative_stderr],
+        "min": [*(s.minimum for s in stats), None],
+        "max": [*(s.maximum for s in stats), None],
+        **{f"q{100 * p:g}": [*(s.quantiles[p] for s in stats), None] for p in probs},
+        "valid_count": [summary.valid_count] * rows,
+        "invalid_count": [summary.invalid_count] * rows,
+    }
 
 
 def main(argv=None) -> int:
     args = parse_args(argv)
-    args.out.mkdir(parents=True, exist_ok=True)
+    out = fp.output_dir(args.out)
     wheel = fw.Wheel(diameter=args.diameter, width=args.width, lam=args.lam)
     soil = fw.JLU_M1.replace(gravity=args.gravity)
     fw.validate_inputs(wheel, soil, args.load, args.slip)
@@ -135,7 +142,7 @@ def main(argv=None) -> int:
           + ", ".join(f"{f} {c:+.2f}" for f, c in sorted(correlations.items(), key=lambda kv: -abs(kv[1]))))
 
     written = []
-    path = args.out / "uncertainty_summary.json"
+    path = out / "uncertainty_summary.json"
     record = summary.to_dict()
     record.update(design=dict(diameter=args.diameter, width=args.width, lam=args.lam, load=args.load,
                               slip=args.slip, gravity=args.gravity, sinkage_model=args.sinkage_model),
@@ -145,36 +152,19 @@ def main(argv=None) -> int:
     path.write_text(json.dumps(record, indent=2))
     written.append(path)
 
-    path = args.out / "uncertainty_quantiles.csv"
-    with open(path, "w", newline="") as handle:
-        writer = csv.writer(handle)
-        probs = sorted(summary.drawbar_pull.quantiles)
-        writer.writerow(["quantity", "unit", "nominal", "mean", "std", "min", "max",
-                         *[f"q{100 * p:g}" for p in probs], "valid_count", "invalid_count"])
-        for q in sens.QUANTITIES:
-            s = getattr(summary, q)
-            writer.writerow([q, sens.QUANTITY_UNITS[q], summary.nominal[q], s.mean, s.std, s.minimum, s.maximum,
-                             *[s.quantiles[p] for p in probs], summary.valid_count, summary.invalid_count])
-        writer.writerow(["P(drawbar_pull<0)", "-", "", summary.probability_negative_drawbar_pull,
-                         summary.probability_negative_stderr, "", "", *[""] * len(probs),
-                         summary.valid_count, summary.invalid_count])
-    written.append(path)
+    written.append(fp.write_csv(out / "uncertainty_quantiles.csv", quantile_table(summary),
+                                significant_digits=None))
 
-    path = args.out / "uncertainty_histogram.png"
+    path = out / "uncertainty_histogram.png"
     plot_histogram(path, summary, args.bins,
                    f"Drawbar pull under soil uncertainty (cov {100 * args.cov:g} %, {summary.samples:,} draws)\n"
                    f"{design}")
     written.append(path)
 
     if args.save_samples:
-        path = args.out / "uncertainty_samples.csv"
-        with open(path, "w", newline="") as handle:
-            writer = csv.writer(handle)
-            writer.writerow([*summary.fields, *sens.QUANTITIES, "status"])
-            columns = [summary.draws[f] for f in summary.fields] + [summary.outputs[q] for q in sens.QUANTITIES]
-            for i in range(summary.samples):
-                writer.writerow([*(repr(float(c[i])) for c in columns), int(summary.status[i])])
-        written.append(path)
+        samples = {**{f: summary.draws[f] for f in summary.fields},
+                   **{q: summary.outputs[q] for q in sens.QUANTITIES}, "status": summary.status}
+        written.append(fp.write_csv(out / "uncertainty_samples.csv", samples, significant_digits=None))
 
     for path in written:
         print(f"wrote {path}")

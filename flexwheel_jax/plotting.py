@@ -29,7 +29,10 @@ __all__ = [
     "label",
     "display",
     "column_name",
+    "OUT_HELP",
+    "QUICK_HELP",
     "script_parser",
+    "add_design_point",
     "output_dir",
     "write_csv",
     "figure",
@@ -112,15 +115,44 @@ def column_name(name: str) -> str:
     return f"{name}_{unit.replace('^', '').replace('/', 'per').replace('(', '').replace(')', '')}"
 
 
-def script_parser(description: str, epilog: str | None = None) -> argparse.ArgumentParser:
-    """An argument parser with the options every experiment script shares: --out and --quick."""
+#: --out and --quick help texts of `script_parser` unless a script states its own.
+OUT_HELP = "output directory (default: experiments/out/, created if missing)"
+QUICK_HELP = "small grid for smoke tests (same outputs, coarser)"
+
+
+def script_parser(description: str, epilog: str | None = None, *, out_help: str = OUT_HELP,
+                  quick_help: str = QUICK_HELP) -> argparse.ArgumentParser:
+    """An argument parser with the options every experiment script shares: --out and --quick.
+
+    Args:
+        description, epilog: shown by --help (the epilog verbatim, e.g. the module docstring).
+        out_help: help text of --out (the output directory, default `DEFAULT_OUT`).
+        quick_help: help text of --quick, saying what the smoke-test run makes smaller.
+    """
     parser = argparse.ArgumentParser(description=description, epilog=epilog,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--out", type=Path, default=DEFAULT_OUT,
-                        help="output directory (default: experiments/out/, created if missing)")
-    parser.add_argument("--quick", action="store_true",
-                        help="small grid for smoke tests (same outputs, coarser)")
+    parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help=out_help)
+    parser.add_argument("--quick", action="store_true", help=quick_help)
     return parser
+
+
+def add_design_point(parser: argparse.ArgumentParser, slip_help: str = "slip ratio i of the design point (-)") -> None:
+    """Add the options of one operating point: --diameter, --width, --lam, --load, --slip, --gravity, --sinkage-model.
+
+    Defaults: the reference wheel (D 1.0 m, B 0.3 m, lambda 0.75) at W = 4000 N, i = 0.2, on
+    JLU-M-1 at g = 9.81 m/s^2 (soil-bin conditions), Lyasko slip sinkage. SI units.
+    """
+    from .params import REFERENCE_WHEEL          # the physics stays importable without matplotlib
+    from .traction import SINKAGE_MODELS
+
+    parser.add_argument("--diameter", type=float, default=float(REFERENCE_WHEEL.diameter), help="wheel diameter D (m)")
+    parser.add_argument("--width", type=float, default=float(REFERENCE_WHEEL.width), help="wheel width B (m)")
+    parser.add_argument("--lam", type=float, default=float(REFERENCE_WHEEL.lam),
+                        help="equivalent-width coefficient lambda (-)")
+    parser.add_argument("--load", type=float, default=4000.0, help="vertical wheel load W (N)")
+    parser.add_argument("--slip", type=float, default=0.2, help=slip_help)
+    parser.add_argument("--gravity", type=float, default=9.81, help="gravity of the soil environment (m/s^2)")
+    parser.add_argument("--sinkage-model", choices=SINKAGE_MODELS, default="lyasko")
 
 
 def output_dir(path: Path | str) -> Path:
@@ -131,12 +163,14 @@ def output_dir(path: Path | str) -> Path:
 
 
 def write_csv(path: Path | str, columns: Mapping[str, Sequence], valid: Sequence[bool] | None = None,
-              keep: Iterable[str] = ()) -> Path:
+              keep: Iterable[str] = (), significant_digits: int | None = 10) -> Path:
     """Write equal-length columns to a CSV file with a header row.
 
     Where `valid` is False, every numeric column except those in `keep` (and `status`) is
     left empty, so placeholder numbers of invalid model points never reach the file.
-    Floats are written with 10 significant digits.
+    Cells that are None (e.g. a missing measurement, or a statistic a row does not have) are
+    left empty too. Floats are written with `significant_digits` significant digits (default
+    10), or, with None, as the shortest text that reads back to the same float64 (`repr`).
     """
     names = list(columns)
     data = [np.asarray(columns[n]) for n in names]
@@ -145,6 +179,7 @@ def write_csv(path: Path | str, columns: Mapping[str, Sequence], valid: Sequence
         raise ValueError("write_csv: columns differ in length")
     mask = np.ones(rows, bool) if valid is None else np.asarray(valid, bool)
     keep = set(keep) | {"status"}
+    float_text = repr if significant_digits is None else f"{{:.{significant_digits}g}}".format
     path = Path(path)
     with path.open("w", newline="") as handle:
         writer = csv.writer(handle)
@@ -153,10 +188,10 @@ def write_csv(path: Path | str, columns: Mapping[str, Sequence], valid: Sequence
             row = []
             for name, column in zip(names, data):
                 value = column[r]
-                if not mask[r] and name not in keep:
+                if value is None or (not mask[r] and name not in keep):
                     row.append("")
                 elif isinstance(value, (float, np.floating)):
-                    row.append(f"{value:.10g}")
+                    row.append(float_text(float(value)))
                 else:
                     row.append(str(value))
             writer.writerow(row)
