@@ -96,7 +96,7 @@ def test_hypothesis_point_is_valid_or_explained(diameter, width, lam, load, slip
 
 
 def test_float32_runs_in_the_box_and_stays_finite():
-    params64 = box_sample(np.random.default_rng(21), 128)
+    params64 = box_sample(np.random.default_rng(21), 256)
     params32 = {k: v.astype(jnp.float32) for k, v in params64.items()}
     values32, jacobian32, status32 = batched_outputs_fn(False, "lyasko")(params32)
     assert values32.dtype == jnp.float32
@@ -108,13 +108,13 @@ def test_float32_runs_in_the_box_and_stays_finite():
 
 def test_float32_accuracy_matches_documented_bound():
     """docs/model.md: in float32, forces within 1e-4 of the load, sinkage within 1e-3 relative."""
-    params64 = box_sample(np.random.default_rng(21), 128)
+    params64 = box_sample(np.random.default_rng(21), 256)
     params32 = {k: v.astype(jnp.float32) for k, v in params64.items()}
     fn = batched_outputs_fn(False, "lyasko")
     values64, _, status64 = fn(params64)
     values32, _, status32 = fn(params32)
     valid = (np.asarray(status64) == 0) & (np.asarray(status32) == 0)
-    assert valid.sum() > 50
+    assert valid.sum() > 100
     load = np.asarray(params64["load"])[valid]
     radius = 0.5 * np.asarray(params64["diameter"])[valid]
     v64, v32 = np.asarray(values64)[valid], np.asarray(values32, dtype=float)[valid]
