@@ -381,7 +381,7 @@ def calibrate(data, wheel: Wheel, soil: Soil, load: float, params: Sequence[str]
             the measured values of each quantity.
         max_iterations, xtol, ftol, gtol: stopping tests (step, relative cost reduction,
             cosine between residual and Jacobian columns).
-        nodes: quadrature nodes per arc.
+        nodes: quadrature nodes on the front arc (`quadrature.segment_nodes`).
 
     Returns:
         A `CalibrationResult` with `values`, `stderr`, `mean_relative_error`, covariance,

@@ -240,7 +240,7 @@ def elasticities(wheel: Wheel, soil: Soil, load: ArrayLike, slip: ArrayLike, *,
     Args:
         wheel, soil: the design and soil (fields may be arrays; they broadcast).
         load: vertical load W (N). slip: slip ratio i (-); an array gives one row per slip.
-        sinkage_model: "lyasko" or "equilibrium". nodes: quadrature nodes per arc.
+        sinkage_model: "lyasko" or "equilibrium". nodes: quadrature nodes on the front arc (`quadrature.segment_nodes`).
 
     Returns:
         A `Sensitivity` with batch shape = broadcast shape of the inputs. Invalid points

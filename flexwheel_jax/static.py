@@ -205,7 +205,7 @@ def static_sinkage(wheel: Wheel, soil: Soil, load: ArrayLike, *, nodes: int = DE
         wheel: the wheel (`Wheel`; `rigid=True` for the rigid baseline).
         soil: the soil (`Soil`).
         load: vertical wheel load W (N), > 0.
-        nodes: quadrature nodes per arc (static).
+        nodes: quadrature node setting (static); the static arc uses `quadrature.segment_nodes(nodes)[2]`.
         check: in an eager call, raise `ValueError` for out-of-range inputs and for
             states the model cannot represent. Under `jit`/`vmap` nothing is raised:
             read `result.status` / `result.valid`.

@@ -32,10 +32,10 @@ slowest lane converges.
 Batches are equal-sized (the block is padded by < 1 point per batch), so there is one loop
 body to compile. The working memory is therefore bounded independently of the grid size:
 
-    per device, float64, 32 nodes (XLA temporaries, `compiled.memory_analysis()`):
-        ~2 MB + 2 kB * chunk_size + 250 B * (geometries in the device's block)
-        (4.4 MB for the 64^3 slip x width x diameter grid at the default chunk_size;
-        18 MB at chunk_size = 8192; the equilibrium model stays at ~3.5 MB)
+    per device, float64, default nodes (XLA temporaries, `compiled.memory_analysis()`):
+        ~0.7 MB + 1.4 kB * chunk_size + 250 B * (geometries in the device's block)
+        (2.6 MB for the 64^3 slip x width x diameter grid at the default chunk_size;
+        12.6 MB at chunk_size = 8192; the equilibrium model stays at ~2 MB)
     plus the outputs: 13 arrays, 100 B per point on the devices, copied once to the host
         (another 100 B per point): 26 MB each for 64^3 points.
 
@@ -459,10 +459,10 @@ def sweep(wheel: Wheel, soil: Soil, load: ArrayLike | None = None, /, *,
         load: vertical wheel load W (N), a scalar. To sweep the load, pass it as a keyword
             (`load=[...]`) at the position its axis should take.
         sinkage_model: "lyasko" (Eq. 12) or "equilibrium" (F_z = W).
-        nodes: quadrature nodes per contact arc.
+        nodes: quadrature nodes on the front arc (rear and static arcs: `quadrature.segment_nodes`).
         chunk_size: points per device per batch (default `DEFAULT_CHUNK_SIZE`: 1024 on CPU,
-            65536 on accelerators); bounds the working memory to ~2 MB + 2 kB * chunk_size per
-            device (float64, 32 nodes; see the module docstring). On CPU the iterative stages
+            65536 on accelerators); bounds the working memory to ~1 MB + 1.4 kB * chunk_size per
+            device (float64, default nodes; see the module docstring). On CPU the iterative stages
             use batches of at most `ITERATION_BATCH` = 128.
         check: raise `ValueError` for values outside their valid range (default); with
             False they are flagged per point with `status.INVALID_INPUT` instead.

@@ -245,7 +245,8 @@ def traction(wheel: Wheel, soil: Soil, load: ArrayLike, slip: ArrayLike, *,
         load: vertical wheel load W (N), > 0.
         slip: slip ratio i = 1 - v/(omega r) (-), in [0, 1).
         sinkage_model: "lyasko" (Eq. 12, the source's) or "equilibrium" (F_z = W).
-        nodes: quadrature nodes per contact arc (static; 32 gives ~1e-12 relative accuracy).
+        nodes: quadrature nodes on the front arc (static; rear and static arcs use
+            `quadrature.segment_nodes`; the default 24 gives ~1e-11 of the load, docs/performance.md).
         check: in an eager call, raise `ValueError` for out-of-range inputs and for states
             the model cannot represent. Under `jit`/`vmap`/`grad` nothing is raised: the
             result's `status`/`valid` flag each lane, whose numbers are then finite placeholders.

@@ -80,7 +80,7 @@ class Options:
         penalty_initial, penalty_growth, penalty_max: rho schedule.
         memory_size: L-BFGS memory.
         active_tolerance: a limit is reported active when its relative slack is below this.
-        nodes: quadrature nodes per contact arc passed to `traction_point`.
+        nodes: quadrature nodes (front arc; `quadrature.segment_nodes`) passed to `traction_point`.
         seed: offset into the Halton sequence of start points.
     """
 
