@@ -23,7 +23,7 @@ from .traction import (
 
 from .calibrate import CalibrationResult, calibrate
 from .sensitivity import MonteCarloSummary, Sensitivity, elasticities, monte_carlo
-from .sweep import Sweep, sweep
+from .sweep import SingleDeviceWarning, Sweep, sweep
 
 __version__ = "0.1.0"
 
@@ -32,6 +32,7 @@ __all__ = [
     "DEFAULT_NODES",
     "MonteCarloSummary",
     "Sensitivity",
+    "SingleDeviceWarning",
     "Sweep",
     "calibrate",
     "design",

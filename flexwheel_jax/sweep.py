@@ -71,6 +71,8 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+import os
+import warnings
 
 import jax
 import jax.numpy as jnp
@@ -86,7 +88,8 @@ from .quadrature import DEFAULT_NODES
 from .static import solve_static
 from .traction import SINKAGE_MODELS, Traction, traction_from_static
 
-__all__ = ["Sweep", "sweep", "AXIS_NAMES", "TRACTION_FIELDS", "DEFAULT_CHUNK_SIZE", "ITERATION_BATCH"]
+__all__ = ["Sweep", "sweep", "AXIS_NAMES", "TRACTION_FIELDS", "DEFAULT_CHUNK_SIZE", "ITERATION_BATCH",
+           "SingleDeviceWarning"]
 
 WHEEL_FIELDS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(Wheel) if f.name != "rigid")
 SOIL_FIELDS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(Soil))
@@ -447,6 +450,28 @@ def _run(prepared: _Prepared) -> Traction:
     return _compiled(prepared.plan, prepared.mesh)(*prepared.args)
 
 
+class SingleDeviceWarning(UserWarning):
+    """A large sweep runs on one CPU device of a multi-core machine (it could use every core)."""
+
+
+#: Sweeps with at least this many points warn when they could use more CPU cores.
+SINGLE_DEVICE_WARNING_POINTS = 65536
+_warned_single_device = False
+
+
+def single_device_hint(points: int, devices: int, platform: str, cores: int | None) -> str | None:
+    """The advice for a sweep of `points` points on `devices` devices, or None if there is none.
+
+    One XLA CPU device runs one kernel at a time on one core; `sweep` splits its points over
+    devices, so a multi-core CPU is used fully only with one device per core.
+    """
+    if platform != "cpu" or devices > 1 or not cores or cores < 2 or points < SINGLE_DEVICE_WARNING_POINTS:
+        return None
+    return (f"fw.sweep: {points:,} points on 1 CPU device of a {cores}-core machine; start Python with "
+            f"JAX_NUM_CPU_DEVICES={cores} (set before jax is imported) to spread them over every core "
+            f"(about {cores}x faster)")
+
+
 def sweep(wheel: Wheel, soil: Soil, load: ArrayLike | None = None, /, *,
           sinkage_model: str = "lyasko", nodes: int = DEFAULT_NODES,
           chunk_size: int | None = None, check: bool = True, **axes: ArrayLike) -> Sweep:
@@ -478,10 +503,19 @@ def sweep(wheel: Wheel, soil: Soil, load: ArrayLike | None = None, /, *,
     Raises:
         ValueError: an unknown name, a bad axis (not 1-D, empty), a missing load or slip,
             an unknown sinkage model, or (check=True) an out-of-range value.
+
+    Warns:
+        SingleDeviceWarning: once per process, for a sweep of >= 65,536 points on a single
+            CPU device when the machine has more cores (see `single_device_hint`).
     """
+    global _warned_single_device
     prepared = _prepare(wheel, soil, load, axes, sinkage_model, nodes, chunk_size, check)
-    flat = _run(prepared)
     plan, swept = prepared.plan, prepared.swept
+    hint = single_device_hint(plan.point_count, prepared.mesh.size, jax.default_backend(), os.cpu_count())
+    if hint is not None and not _warned_single_device:
+        _warned_single_device = True                 # once per process
+        warnings.warn(hint, SingleDeviceWarning, stacklevel=2)
+    flat = _run(prepared)
     internal_shape = plan.geometry_shape + (plan.slip_count,)
     slip_axis = list(swept).index("slip") if "slip" in swept else None
 

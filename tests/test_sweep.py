@@ -223,3 +223,34 @@ def test_sharded_over_four_cpu_devices(grid_result, sharded_run):
     internal = np.moveaxis(grid_result.drawbar_pull, 0, -1).ravel()
     np.testing.assert_allclose(np.asarray(info["flat"])[: internal.size], internal, rtol=1e-12, atol=1e-12)
     assert jax.device_count() == 1  # the comparison above was against this single-device process
+
+
+def test_single_device_hint_names_the_fix():
+    from flexwheel_jax.sweep import SINGLE_DEVICE_WARNING_POINTS, single_device_hint
+
+    big = SINGLE_DEVICE_WARNING_POINTS
+    hint = single_device_hint(big, 1, "cpu", 2)
+    assert "JAX_NUM_CPU_DEVICES=2" in hint and f"{big:,} points" in hint
+    assert single_device_hint(big, 2, "cpu", 2) is None          # already one device per core
+    assert single_device_hint(big, 1, "cpu", 1) is None          # nothing to gain
+    assert single_device_hint(big, 1, "gpu", 8) is None          # not about CPU cores
+    assert single_device_hint(big - 1, 1, "cpu", 8) is None      # small sweeps stay quiet
+
+
+def test_large_single_device_sweep_warns_once(monkeypatch, grid_result):
+    import importlib
+
+    sweep_module = importlib.import_module("flexwheel_jax.sweep")
+    if len(jax.devices()) > 1:
+        pytest.skip("runs with several devices")
+    monkeypatch.setattr(sweep_module, "SINGLE_DEVICE_WARNING_POINTS", 1)
+    monkeypatch.setattr(sweep_module, "_warned_single_device", False)
+    monkeypatch.setattr(sweep_module.os, "cpu_count", lambda: 4)
+    with pytest.warns(fw.SingleDeviceWarning, match="JAX_NUM_CPU_DEVICES=4"):
+        again = sweep(fw.REFERENCE_WHEEL, fw.JLU_M1, LOAD, **GRID)          # same plan: no recompilation
+    np.testing.assert_array_equal(again.drawbar_pull, grid_result.drawbar_pull)
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", fw.SingleDeviceWarning)             # the second call is quiet
+        sweep(fw.REFERENCE_WHEEL, fw.JLU_M1, LOAD, **GRID)
