@@ -120,6 +120,19 @@ def best_of(fn, repeats):
     return first, best, out
 
 
+def git_commit():
+    """The checked-out commit (with "+changes" if the tree differs from it), or None outside git."""
+    try:
+        run = lambda *a: subprocess.run(["git", *a], cwd=HERE, capture_output=True, text=True, timeout=10)
+        head = run("rev-parse", "--short", "HEAD")
+        if head.returncode != 0:
+            return None
+        dirty = run("status", "--porcelain", "--untracked-files=no").stdout.strip()
+        return head.stdout.strip() + ("+changes" if dirty else "")
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
 def load_average():
     try:
         return list(os.getloadavg())
@@ -399,10 +412,11 @@ def main(args):
     res = dict(config=dict(grid=args.grid, repeats=args.repeats, load=args.load, nodes=args.nodes or fw.DEFAULT_NODES,
                            devices=len(jax.devices()), cores=os.cpu_count(), jax=jax.__version__,
                            python=platform.python_version(), machine=platform.processor() or platform.machine(),
-                           command=" ".join([Path(sys.executable).name] + sys.argv)),
+                           command=" ".join([Path(sys.executable).name] + sys.argv), commit=git_commit()),
                load_average_before=load_average())
     t_start = time.perf_counter()
-    print(f"benchmark: grid {args.grid}^3, {len(jax.devices())} device(s), nodes {res['config']['nodes']}", flush=True)
+    print(f"benchmark: grid {args.grid}^3, {len(jax.devices())} device(s), nodes {res['config']['nodes']}, "
+          f"commit {res['config']['commit']}", flush=True)
     res["forward"], sweeps = {}, {}
     for model in ("lyasko", "equilibrium"):
         res["forward"][model], sweeps[model] = bench_forward(args, axes, model)

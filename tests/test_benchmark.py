@@ -22,6 +22,7 @@ def test_quick_benchmark_reports_every_measurement(tmp_path):
     assert proc.returncode == 0, proc.stderr[-3000:]
     result = json.loads((tmp_path / "benchmark.json").read_text())
     assert result["config"]["devices"] == 2
+    assert "commit" in result["config"]
     for model in ("lyasko", "equilibrium"):
         forward = result["forward"][model]
         assert forward["points"] == 8**3 and forward["rate_per_s"] > 0 and forward["valid_fraction"] > 0.9
