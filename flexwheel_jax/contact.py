@@ -44,8 +44,8 @@ from .quadrature import FRONT_GRADING, ArcRule, arc_rule, segment_nodes
 from .soil_mechanics import positive_power
 
 __all__ = [
-    "ArcPoints", "arc_points", "arc_support",
-    "ContactRule", "ContactSums", "contact_rule", "contact_sums", "front_displacement_at_flat", "flat_shear", "rules",
+    "ArcPoints", "arc_points", "arc_support", "static_rule",
+    "ContactRule", "ContactSums", "contact_rule", "contact_sums", "front_displacement_at_flat", "flat_shear",
 ]
 
 
@@ -55,15 +55,12 @@ class ArcPoints(NamedTuple):
     Attributes:
         length: arc angle L = theta_edge - theta_c (rad), no node axis.
         u: theta_edge - t = L s_j (rad).
-        half_sin, half_cos: sin(u/2), cos(u/2).
         cos_t, sin_t: cos and sin of the node angles t.
         reduced_gap: (cos t - cos theta_edge) / s_j (>= 0 up to rounding), smooth in s.
     """
 
     length: Array
     u: Array
-    half_sin: Array
-    half_cos: Array
     cos_t: Array
     sin_t: Array
     reduced_gap: Array
@@ -100,22 +97,27 @@ class ContactRule(NamedTuple):
     front: np.ndarray
 
 
-def contact_rule(front: ArcRule | None, rear: ArcRule | None) -> ContactRule:
-    """Concatenate a front and a rear rule (either may be None) into one node set."""
-    parts = [r for r in (front, rear) if r is not None]
-    cat = lambda name: jnp.concatenate([jnp.broadcast_to(getattr(r, name), jnp.shape(getattr(r, name))[:-1] + (r.s.shape[-1],))
-                                        for r in parts], axis=-1) if len(parts) > 1 else getattr(parts[0], name)
-    rule = ArcRule(cat("s"), cat("inv_s"), cat("smooth"), _concat_singular(parts))
-    mask = np.concatenate([np.ones(front.s.shape[-1]) if front is not None else np.zeros(0),
-                           np.zeros(rear.s.shape[-1]) if rear is not None else np.zeros(0)])
-    return ContactRule(rule, mask)
+def contact_rule(n, nodes: int, dtype) -> ContactRule:
+    """The contact AB + CD node set for the public node setting `nodes` (`quadrature.segment_nodes`).
+
+    Front arc: graded rule (`quadrature.FRONT_GRADING`) with `nodes` nodes; rear arc: plain
+    rule. Nodes, smooth and reduced singular weights of the two arcs are concatenated.
+    """
+    front_nodes, rear_nodes, _ = segment_nodes(nodes)
+    front, rear = arc_rule(n, front_nodes, FRONT_GRADING, dtype), arc_rule(n, rear_nodes, 1, dtype)
+    rule = ArcRule(*(_side_by_side(getattr(front, f), getattr(rear, f)) for f in ArcRule._fields))
+    return ContactRule(rule, np.concatenate([np.ones(front_nodes), np.zeros(rear_nodes)]))
 
 
-def _concat_singular(parts):
-    if len(parts) == 1:
-        return parts[0].singular
-    shape = jnp.broadcast_shapes(*[p.singular.shape[:-1] for p in parts])
-    return jnp.concatenate([jnp.broadcast_to(p.singular, shape + p.singular.shape[-1:]) for p in parts], axis=-1)
+def static_rule(n, nodes: int, dtype) -> ArcRule:
+    """The plain rule of the static arc for the public node setting `nodes` (`quadrature.segment_nodes`)."""
+    return arc_rule(n, segment_nodes(nodes)[2], 1, dtype)
+
+
+def _side_by_side(front, rear):
+    """Concatenate two (..., N_i) arrays along the node axis, broadcasting their batch dimensions."""
+    batch = jnp.broadcast_shapes(jnp.shape(front)[:-1], jnp.shape(rear)[:-1])
+    return jnp.concatenate([jnp.broadcast_to(x, batch + jnp.shape(x)[-1:]) for x in (front, rear)], axis=-1)
 
 
 class ContactSums(NamedTuple):
@@ -137,10 +139,9 @@ class ContactSums(NamedTuple):
 
 def contact_sums(front_edge, rear_edge, slip, radius, modulus, n, c, tan_phi, K, front_offset, rear_offset,
                  contact: ContactRule) -> ContactSums:
-    """Node sums of the stresses over a front and/or a rear arc evaluated on one shared node array.
+    """Node sums of the stresses over the front and the rear arc, evaluated on one shared node array.
 
-    Each arc is given by (cos theta_edge, sin theta_edge, L) (`front_edge`, `rear_edge`, per point;
-    None for an absent arc). Shear displacement at a node (Eq. 19, 20), with u = theta_edge - t:
+    Each arc is given by (cos theta_edge, sin theta_edge, L) (`front_edge`, `rear_edge`, per point). Shear displacement at a node (Eq. 19, 20), with u = theta_edge - t:
         front: j = front_offset + r [u + (1 - i) sin t],   front_offset = -r (1 - i) sin theta_1,
         rear:  j = rear_offset  - r [u + (1 - i) sin t],   rear_offset = j_C + r L_2 + r (1 - i) sin theta_c,
     i.e. j = r[(theta_1 - t) - (1 - i)(sin theta_1 - sin t)] on AB and
@@ -162,11 +163,7 @@ def contact_sums(front_edge, rear_edge, slip, radius, modulus, n, c, tan_phi, K,
     # Floor of the edge values g_e: sqrt(tiny) keeps 1/g_e and its derivative 1/g_e^2 finite
     # at a zero-length arc (rebound 0), where 0 * inf would put NaN into gradients.
     floor = float(np.sqrt(np.finfo(dtype).tiny))
-    zero = jnp.zeros_like(slip)
-    fe = front_edge if front_edge is not None else (zero, zero, zero)
-    re = rear_edge if rear_edge is not None else (zero, zero, zero)
-    front_offset = zero if front_offset is None else front_offset
-    rear_offset = zero if rear_offset is None else rear_offset
+    fe, re = front_edge, rear_edge
     cols = lambda front_value, rear_value: _blend(front_value, rear_value, mask)
     edge_cos, edge_sin, length = cols(fe[0], re[0]), cols(fe[1], re[1]), cols(fe[2], re[2])
     rho = jnp.asarray(2.0 * mask - 1.0, dtype)
@@ -219,12 +216,7 @@ def _blend(front_value, rear_value, mask):
     Arithmetic (a * m + b * (1 - m) with constant 0/1 masks) rather than a concatenation or a
     select, which keeps XLA's CPU loops vectorised.
     """
-    dtype = jnp.result_type(front_value, rear_value)
-    if mask.all():
-        return jnp.asarray(front_value)[..., None] * jnp.ones(mask.shape, dtype)
-    if not mask.any():
-        return jnp.asarray(rear_value)[..., None] * jnp.ones(mask.shape, dtype)
-    m = jnp.asarray(mask, dtype)
+    m = jnp.asarray(mask, jnp.result_type(front_value, rear_value))
     return jnp.asarray(front_value)[..., None] * m + jnp.asarray(rear_value)[..., None] * (1.0 - m)
 
 
@@ -239,13 +231,17 @@ def _points(edge_cos, edge_sin, length, rule: ArcRule) -> ArcPoints:
     sin_t = edge_sin * cos_u - edge_cos * sin_u
     # May round to a tiny negative number at a degenerate (zero-length) arc: `positive_power` clamps it.
     reduced_gap = 2.0 * (half_sin * rule.inv_s) * (edge_sin * half_cos - edge_cos * half_sin)
-    return ArcPoints(length, u, half_sin, half_cos, cos_t, sin_t, reduced_gap)
+    return ArcPoints(length, u, cos_t, sin_t, reduced_gap)
 
 
-def front_displacement_at_flat(entry_cos, entry_sin, length, flat_cos, flat_sin, slip, radius):
+def front_displacement_at_flat(length, flat_cos, flat_sin, slip, radius):
     """j_B = r[(theta_1 - theta_c) - (1 - i)(sin theta_1 - sin theta_c)] (m), Eq. 19 at t = theta_c.
 
     sin theta_1 - sin theta_c = 2 cos(theta_c + L/2) sin(L/2) (no cancellation for small L).
+
+    Args:
+        length: L = theta_1 - theta_c (rad). flat_cos, flat_sin: cos and sin of theta_c.
+        slip: i (-). radius: r (m).
     """
     half_sin_l = sin_small(0.5 * length)
     half_cos_l = jnp.sqrt(1.0 - half_sin_l * half_sin_l)
@@ -269,10 +265,3 @@ def flat_shear(flat_stress, displacement_at_front, slip, length, c, tan_phi, K) 
     relative_mean = jnp.where(small, 1.0 - a / 2.0 + a * a / 6.0, -jnp.expm1(-a_safe) / a_safe)
     mean_mobilisation = 1.0 - jnp.exp(-displacement_at_front / K) * relative_mean
     return (c + flat_stress * tan_phi) * length * mean_mobilisation
-
-
-def rules(n, nodes: int, dtype) -> tuple[ContactRule, ArcRule]:
-    """(contact AB + CD, static arc) rules for the public node setting `nodes` (`quadrature.segment_nodes`)."""
-    front, rear, static = segment_nodes(nodes)
-    contact = contact_rule(arc_rule(n, front, FRONT_GRADING, dtype), arc_rule(n, rear, 1, dtype))
-    return contact, arc_rule(n, static, 1, dtype)

@@ -157,7 +157,10 @@ def _terzaghi(phi, sin_phi, cos_phi):
 
 def passive_factor(phi: ArrayLike) -> Array:
     """Rankine passive coefficient N_phi = tan^2(pi/4 + phi/2) = (1 + sin phi)/(1 - sin phi) (-) (Eq. 33)."""
-    sin_phi = jnp.sin(phi)
+    return _passive(jnp.sin(phi))
+
+
+def _passive(sin_phi):
     return (1.0 + sin_phi) / (1.0 - sin_phi)
 
 
@@ -173,7 +176,7 @@ def friction_terms(phi: ArrayLike) -> dict[str, Array]:
         tan_phi=sin_phi / cos_phi,
         sin_phi=sin_phi,
         cos_phi=cos_phi,
-        N_phi=(1.0 + sin_phi) / (1.0 - sin_phi),
+        N_phi=_passive(sin_phi),
         tan_up=(1.0 + sin_phi) / cos_phi,
         tan_down=cos_phi / (1.0 + sin_phi),
     )

@@ -28,10 +28,10 @@ import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike
 
 from . import status as st
-from .contact import arc_support
+from .contact import arc_support, static_rule
 from .geometry import angle_from_height, edge_from_height, hard_ground_load, sin_small
 from .params import Soil, Wheel, canonicalize, is_concrete, validate_inputs
-from .quadrature import DEFAULT_NODES, arc_rule, segment_nodes
+from .quadrature import DEFAULT_NODES
 from .roots import increasing_root
 from .soil_mechanics import bekker_modulus, safe_power
 
@@ -87,12 +87,13 @@ def _flexible_balance(wheel: Wheel, soil: Soil, load, nodes: int):
     radius = wheel.radius
     eq_width = wheel.equivalent_width
     modulus = bekker_modulus(soil.kc, soil.kphi, eq_width)
-    rule = arc_rule(soil.n, segment_nodes(nodes)[2], 1, jnp.result_type(radius))
+    rule = static_rule(soil.n, nodes, jnp.result_type(radius))
     inverse_n = 1.0 / soil.n
 
     def state(flat_angle):
         half_sin = sin_small(0.5 * flat_angle)          # theta_c/2 <= pi/4
-        half_tan = half_sin / jnp.sqrt(1.0 - half_sin * half_sin)
+        half_cos = jnp.sqrt(1.0 - half_sin * half_sin)
+        half_tan = half_sin / half_cos
         deformation = 2.0 * radius * half_sin * half_sin
         flat_force = hard_ground_load(deformation, wheel.k1, wheel.k2)
         pressure = (wheel.k1 + wheel.k2 * deformation) * half_tan / (2.0 * eq_width)
@@ -101,7 +102,7 @@ def _flexible_balance(wheel: Wheel, soil: Soil, load, nodes: int):
         length = jnp.maximum(entry.angle - flat_angle, 0.0)
         arc_force = eq_width * radius * arc_support(entry.cos, entry.sin, length, rule, modulus, radius, soil.n)
         # l_t = 2 r sin(theta_c) = 4 r sin(theta_c/2) cos(theta_c/2) (Eq. 7), from the half angle.
-        flat_len = 4.0 * radius * half_sin * jnp.sqrt(1.0 - half_sin * half_sin)
+        flat_len = 4.0 * radius * half_sin * half_cos
         return dict(deformation=deformation, sinkage=sinkage, entry_angle=entry.angle,
                     flat_force=flat_force, arc_force=arc_force, pressure=pressure,
                     below_axle=entry.below_axle, flat_length=flat_len)
@@ -146,7 +147,7 @@ def _rigid_balance(wheel: Wheel, soil: Soil, load, nodes: int):
     eq_width = wheel.equivalent_width
     modulus = bekker_modulus(soil.kc, soil.kphi, eq_width)
     zero = jnp.zeros_like(radius * load)
-    rule = arc_rule(soil.n, segment_nodes(nodes)[2], 1, jnp.result_type(radius))
+    rule = static_rule(soil.n, nodes, jnp.result_type(radius))
 
     def arc_force(entry_angle):
         half_sin = sin_small(0.5 * entry_angle)       # theta_1/2 <= pi/4

@@ -24,7 +24,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike
 
 from . import status as st
-from .contact import ContactRule, contact_sums, flat_shear, front_displacement_at_flat, rules
+from .contact import ContactRule, contact_rule, contact_sums, flat_shear, front_displacement_at_flat
 from .geometry import edge_from_height
 from .params import Soil, Wheel, canonicalize, is_concrete, validate_inputs
 from .quadrature import DEFAULT_NODES
@@ -137,7 +137,7 @@ class _Setup(NamedTuple):
 
 def _setup(static: StaticState, wheel: Wheel, soil: Soil, nodes: int) -> _Setup:
     dtype = jnp.result_type(static.deformation)
-    contact, _ = rules(soil.n, nodes, dtype)
+    contact = contact_rule(soil.n, nodes, dtype)
     radius = wheel.radius
     # cos theta_c = 1 - d/r and sin theta_c = l_t/(2r) (Eq. 7, 10): no trigonometric call.
     return _Setup(contact=contact, terms=friction_terms(soil.phi),
@@ -155,7 +155,7 @@ def _contact(static: StaticState, wheel: Wheel, soil: Soil, slip, sinkage, setup
     exit_ = edge_from_height(static.deformation + wheel.rebound * sinkage, radius)
     front_length = jnp.maximum(entry.angle - static.flat_angle, 0.0)
     rear_length = jnp.maximum(exit_.angle - static.flat_angle, 0.0)
-    at_flat = front_displacement_at_flat(entry.cos, entry.sin, front_length, setup.flat_cos, setup.flat_sin,
+    at_flat = front_displacement_at_flat(front_length, setup.flat_cos, setup.flat_sin,
                                          slip, radius)                           # j_B
     rear_start = at_flat + slip * static.flat_length                             # j_C = j_B + i l_t
     sums = contact_sums((entry.cos, entry.sin, front_length), (exit_.cos, exit_.sin, rear_length), slip, radius, k,
