@@ -20,3 +20,13 @@ def relative_error(value, reference, scale=None) -> float:
     value, reference = np.asarray(value, float), np.asarray(reference, float)
     scale = np.abs(reference) if scale is None else np.asarray(scale, float)
     return float(np.max(np.abs(value - reference) / np.maximum(scale, 1e-300)))
+
+
+def load_script(path, module_name: str):
+    """Import a script (e.g. experiments/*.py) as a module without running its __main__ block."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(module_name, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module

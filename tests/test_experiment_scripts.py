@@ -7,13 +7,13 @@ must write its PNG and CSV files and say so; --help must work without computing 
 from __future__ import annotations
 
 import csv
-import importlib.util
 import os
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+from helpers import load_script
 
 EXPERIMENTS = Path(__file__).resolve().parents[1] / "experiments"
 
@@ -79,9 +79,7 @@ def test_script_quick_run_writes_outputs(script, quick_runs):
 @pytest.mark.parametrize("script", sorted(SCRIPTS))
 def test_script_help(script, capsys):
     # In-process (no computation happens before argument parsing): fast.
-    spec = importlib.util.spec_from_file_location(script[:-3], EXPERIMENTS / script)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    module = load_script(EXPERIMENTS / script, script[:-3])
     with pytest.raises(SystemExit) as exit_info:
         module.main(["--help"])
     assert exit_info.value.code == 0

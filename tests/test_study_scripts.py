@@ -6,7 +6,6 @@ common (the batched Jacobian, the batched forward model) compile once: sensitivi
 uncertainty.py run side by side (one per core), then calibrate_demo.py reuses the Jacobian.
 """
 
-import importlib.util
 import json
 import os
 import subprocess
@@ -14,6 +13,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from helpers import load_script
 
 EXPERIMENTS = Path(__file__).resolve().parents[1] / "experiments"
 
@@ -67,9 +67,7 @@ def test_script_runs_quick_and_writes_its_outputs(script, runs):
 @pytest.mark.parametrize("script", list(OUTPUTS))
 def test_script_help(script, capsys):
     # --help is parsed in-process (the scripts parse arguments before computing anything).
-    spec = importlib.util.spec_from_file_location(f"study_{script.removesuffix('.py')}", EXPERIMENTS / script)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    module = load_script(EXPERIMENTS / script, f"study_{script.removesuffix('.py')}")
     with pytest.raises(SystemExit) as exit_info:
         module.parse_args(["--help"])
     assert exit_info.value.code == 0
