@@ -14,6 +14,11 @@ Writing cos t - cos te = (te - t) sin((te + t)/2) sinc((te - t)/2) moves the
 singular factor into the weight: the smooth rest is integrated by QUADPACK's
 QAWS (``weight='alg'``, ``wvar=(0, n)``).  The independent check ``method="gauss"``
 uses fixed high-order Gauss-Jacobi / Gauss-Legendre rules on the same split.
+
+``wong_reece`` is the classical Wong-Reece driven rigid wheel (max-stress angle
+theta_m = (a0 + a1 i) theta_1, exit angle 0).  Its rear-region stress vanishes like
+t^n at the exit angle, so that region uses the left-endpoint weight (``wvar=(n, 0)``,
+``integrate_pow_left``).
 """
 from functools import lru_cache
 import math
@@ -59,6 +64,23 @@ def integrate_pow(g, a, b, n, method="quad"):
         return quad(g, a, b, weight="alg", wvar=(0.0, n),
                     epsabs=EPSABS, epsrel=EPSREL, limit=LIMIT)[0]
     x, w = _jacobi(n, GAUSS_NODES)
+    h = 0.5 * (b - a)
+    return h ** (n + 1.0) * float(np.dot(w, [g(a + h * (xi + 1.0)) for xi in x]))
+
+
+@lru_cache(maxsize=None)
+def _jacobi_left(n, m):
+    return roots_jacobi(m, 0.0, n)   # nodes/weights for weight (1 + x)^n on [-1, 1]
+
+
+def integrate_pow_left(g, a, b, n, method="quad"):
+    """Integral of g(t) (t - a)^n over [a, b], g smooth (weight at the left endpoint)."""
+    if b <= a:
+        return 0.0
+    if method == "quad":
+        return quad(g, a, b, weight="alg", wvar=(n, 0.0),
+                    epsabs=EPSABS, epsrel=EPSREL, limit=LIMIT)[0]
+    x, w = _jacobi_left(n, GAUSS_NODES)
     h = 0.5 * (b - a)
     return h ** (n + 1.0) * float(np.dot(w, [g(a + h * (xi + 1.0)) for xi in x]))
 
@@ -257,6 +279,107 @@ def traction(wheel, soil, load, slip, sinkage_model="lyasko", method="quad"):
     else:
         raise ValueError(f"sinkage_model = {sinkage_model!r} must be 'lyasko' or 'equilibrium'")
     return _dynamic(wheel, soil, st, slip, z, method)
+
+
+# --------------------------------------------------------------------------- Wong-Reece wheel
+def _wong_reece_sigma(th1, thm, th2, n, g, method):
+    """int_th2^th1 (sigma / (k r^n)) g dt for the Wong-Reece stress, split at thm.
+
+    Front [thm, th1]: (cos t - cos th1)^n = (th1 - t)^n R(t)^n, weight (th1 - t)^n.
+    Rear [th2, thm]: cos u - cos th1 with u = th1 - rho (t - th2), rho = (th1 - thm)/(thm - th2),
+    equals rho (t - th2) R(u); so (rho (t - th2))^n R(u)^n, weight (t - th2)^n."""
+    front = integrate_pow(lambda t: _bekker_ratio(t, th1) ** n * g(t), thm, th1, n, method)
+    rho = (th1 - thm) / (thm - th2)
+
+    def rear_g(t):
+        d = rho * (t - th2)                                   # th1 - u, exact
+        u = 0.5 * d
+        return (math.sin(th1 - u) * (math.sin(u) / u if u != 0.0 else 1.0)) ** n * g(t)
+
+    return front + rho ** n * integrate_pow_left(rear_g, th2, thm, n, method)
+
+
+def wong_reece(wheel, soil, load, slip, a0=0.4, a1=0.2, bulldozing=False, tread=False,
+               lug_effect=0.0, method="quad"):
+    """Classical Wong-Reece driven rigid wheel (Wong & Reece 1967; Wong, Theory of Ground
+    Vehicles, ch. 4) at slip i in [0, 1).  load in N.
+
+    Equivalent width b = lam B, k = kc/b + kphi, shear radius r_s = r + lug_effect h_b
+    (lug_effect = 1: shearing at the grouser tips).  Exit angle th2 = 0, max-stress angle
+    thm = (a0 + a1 i) th1; front sigma = k r^n (cos t - cos th1)^n on [thm, th1], rear
+    sigma = k r^n (cos(th1 - t (th1 - thm)/thm) - cos th1)^n on [0, thm];
+    j = r_s ((th1 - t) - (1 - i)(sin th1 - sin t)), tau = (c + sigma tan phi)(1 - exp(-j/K)).
+    th1 solves b r int sigma cos + b r_s int tau sin = W.  H = b r_s int tau cos,
+    R_c = b r int sigma sin, T = b r_s^2 int tau; R_b (Eq. 27 with z' = z_e = z, full width B)
+    only if bulldozing, F_p (Eq. 32, q = k z^n) only if tread; DP = H + F_p - R_c - R_b.
+    Returns the same keys as traction (exit_angle, flat_angle, deformation are 0) plus
+    max_stress_angle."""
+    _check(dict(wheel, k1=1.0, rebound=0.0), soil, load, slip)   # k1, rebound: not used here
+    if method not in ("quad", "gauss"):
+        raise ValueError(f"method = {method!r} must be 'quad' or 'gauss'")
+    hb = wheel["lug_height"]
+    if not (hb >= 0.0 and math.isfinite(hb)):
+        raise ValueError(f"lug_height = {hb!r} must be >= 0")
+    if not (lug_effect >= 0.0 and math.isfinite(lug_effect)):
+        raise ValueError(f"lug_effect = {lug_effect!r} must be >= 0")
+    ratio = a0 + a1 * slip
+    if not 0.0 < ratio < 1.0:
+        raise ValueError(f"a0 + a1*slip = {ratio!r} must be in (0, 1) (max-stress angle "
+                         f"strictly between exit and entry angle)")
+    r, B, n, i = wheel["diameter"] / 2, wheel["width"], soil["n"], slip
+    b, k = wheel["lam"] * B, _pressure_constant(wheel, soil)
+    if not k > 0:
+        raise ValueError(f"k = kc/b + kphi = {k!r} must be > 0")
+    c, phi, K, tp = soil["c"], soil["phi"], soil["K"], math.tan(soil["phi"])
+    gamma = soil["density"] * soil["gravity"]
+    rs, kr, th2 = r + lug_effect * hb, k * r ** n, 0.0
+
+    def parts(th1, which):
+        """Dimensional integrals int sigma w, int tau w at entry angle th1 for w in which."""
+        thm = ratio * th1
+        S = lambda t: -math.expm1(-rs * ((th1 - t) - (1 - i) * (math.sin(th1) - math.sin(t))) / K)
+        out = {}
+        for name, w in which:
+            if name.startswith("sigma"):
+                out[name] = kr * _wong_reece_sigma(th1, thm, th2, n, w, method)
+            else:
+                Sw = lambda t: S(t) * w(t)
+                out[name] = (c * (integrate(Sw, th2, thm, method) + integrate(Sw, thm, th1, method))
+                             + tp * kr * _wong_reece_sigma(th1, thm, th2, n, Sw, method))
+        return out
+
+    one = lambda t: 1.0
+    VERT = (("sigma_cos", math.cos), ("tau_sin", math.sin))
+
+    def vertical(th1):
+        p = parts(th1, VERT)
+        return b * r * p["sigma_cos"] + b * rs * p["tau_sin"]
+
+    if vertical(math.pi / 2) < load:
+        raise ValueError(f"no Wong-Reece equilibrium at slip {slip}: load {load:.6g} N would put "
+                         f"the soil above the axle (entry angle beyond 90 deg)")
+    th1 = brentq(lambda t: vertical(t) - load, 1e-300, math.pi / 2, xtol=XTOL, rtol=RTOL)
+    p = parts(th1, VERT + (("sigma_sin", math.sin), ("tau_cos", math.cos), ("tau_one", one)))
+    z = r * (1.0 - math.cos(th1))
+    H, Rc, T = b * rs * p["tau_cos"], b * r * p["sigma_sin"], b * rs * rs * p["tau_one"]
+    Fz = b * r * p["sigma_cos"] + b * rs * p["tau_sin"]
+
+    Rb = 0.0
+    if bulldozing:                                                          # Eq. 27, z' = z_e = z
+        tz = terzaghi_factors(phi)
+        l = z * math.tan(math.pi / 4 - phi / 2) ** 2
+        front = B * math.sin(th1 + phi) / (2 * math.sin(th1) * math.cos(phi)) \
+            * (2 * z * c * tz["K_c"] + gamma * z * z * tz["K_gamma"])
+        Rb = (front + math.pi * l ** 3 * gamma * (90.0 - math.degrees(phi)) / 540.0
+              + c * math.pi * l * l / 180.0 + c * l * l * math.tan(math.pi / 4 + phi / 2))
+    Fp = 0.0
+    if tread:                                                               # Eq. 32, q = k z^n
+        Nphi = math.tan(math.pi / 4 + phi / 2) ** 2
+        Fp = B * (0.5 * gamma * hb * hb * Nphi + k * z ** n * hb * Nphi + 2 * c * hb * Nphi)
+    return dict(sinkage=z, entry_angle=th1, exit_angle=th2, max_stress_angle=ratio * th1,
+                flat_angle=0.0, deformation=0.0, thrust=H, tread_thrust=Fp,
+                compaction_resistance=Rc, bulldozing_resistance=Rb, drawbar_pull=H + Fp - Rc - Rb,
+                torque=T, vertical_force=Fz)
 
 
 # --------------------------------------------------------------------------- demo

@@ -5,13 +5,13 @@ The library never enables float64 on import; call
 """
 
 from . import design, status
+from .model import Model
 from .params import JLU_M1, REFERENCE_WHEEL, Soil, Wheel, validate_inputs
 from .quadrature import DEFAULT_NODES
 from .roots import RootInfo, increasing_root
 from .soil_mechanics import terzaghi_factors
 from .static import StaticState, solve_static, static_sinkage
 from .traction import (
-    SINKAGE_MODELS,
     Traction,
     bulldozing_resistance,
     lyasko_sinkage,
@@ -42,7 +42,7 @@ __all__ = [
     "JLU_M1",
     "REFERENCE_WHEEL",
     "RootInfo",
-    "SINKAGE_MODELS",
+    "Model",
     "Soil",
     "StaticState",
     "Traction",

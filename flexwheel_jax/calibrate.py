@@ -9,9 +9,10 @@ Data: rows of a soil-bin test, columns (SI units)
     load          vertical load W (N)              } optional per-row test conditions;
     diameter      wheel diameter D (m)             } a missing cell falls back to the
     width         wheel width B (m)                } `load` argument / the `wheel`'s field
+    lug_height    lug (grouser) height h (m)       }
 
-Model and fit: for the chosen parameters p (any float fields of `Wheel` or `Soil`,
-default lam and rebound) the scaled residuals are
+Model and fit: for the chosen parameters p (any float fields of `Wheel` or `Soil`, or the
+`Model`'s coefficients a0, a1, lug_effect; default lam and rebound) the scaled residuals are
 
     r_kq = (y_q(p; row k) - y_kq) / s_q        for every observed (row k, quantity q),
 
@@ -53,10 +54,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import status as st
+from .model import MODEL_RANGES, Model, as_model
 from .params import SOIL_RANGES, WHEEL_RANGES, Soil, Wheel, validate_inputs
 from .quadrature import DEFAULT_NODES
 from .sensitivity import PARAMETERS, QUANTITIES, pack_parameters, sensitivity_rows
-from .traction import SINKAGE_MODELS
 
 __all__ = ["CalibrationResult", "calibrate", "load_data", "DATA_QUANTITIES", "CONDITION_COLUMNS",
            "default_bounds"]
@@ -64,8 +65,8 @@ __all__ = ["CalibrationResult", "calibrate", "load_data", "DATA_QUANTITIES", "CO
 #: Measured quantities a data set may contain (names of `Traction` fields), with units.
 DATA_QUANTITIES: dict[str, str] = {"sinkage": "m", "drawbar_pull": "N", "torque": "N·m"}
 #: Optional per-row test conditions.
-CONDITION_COLUMNS: dict[str, str] = {"load": "N", "diameter": "m", "width": "m"}
-_FITTABLE = tuple(WHEEL_RANGES) + tuple(SOIL_RANGES)
+CONDITION_COLUMNS: dict[str, str] = {"load": "N", "diameter": "m", "width": "m", "lug_height": "m"}
+_FITTABLE = tuple(WHEEL_RANGES) + tuple(SOIL_RANGES) + tuple(MODEL_RANGES)
 _INDEX = {name: i for i, name in enumerate(PARAMETERS)}
 
 
@@ -73,9 +74,10 @@ def default_bounds(name: str) -> tuple[float, float]:
     """Default (lower, upper) bounds of a fittable field: its valid model range (SI units).
 
     lam (0, 1], rebound [0, 1], phi (0, pi/2) rad, n (0, inf), kc (-inf, inf), sizes,
-    moduli and densities (0, inf), c, k1, k2, lug_height [0, inf).
+    moduli and densities (0, inf), c, k1, k2, lug_height [0, inf); a0 (0, 1), a1 (-1, 1),
+    lug_effect [0, inf).
     """
-    rng = WHEEL_RANGES.get(name) or SOIL_RANGES.get(name)
+    rng = WHEEL_RANGES.get(name) or SOIL_RANGES.get(name) or MODEL_RANGES.get(name)
     if rng is None:
         raise ValueError(f"unknown parameter {name!r}; fittable parameters are {_FITTABLE}")
     return float(rng[0]), float(rng[1])
@@ -256,7 +258,7 @@ class CalibrationResult:
         message: which test stopped the iteration. condition_number: of J^T J.
         history: cost after every iteration.
         wheel, soil, load: the fitted wheel and soil and the default load (N).
-        sinkage_model: the sinkage model used.
+        model: the fitted `Model` (its coefficients a0, a1, lug_effect as fitted or given).
     """
 
     values: dict[str, float]
@@ -286,7 +288,7 @@ class CalibrationResult:
     wheel: Wheel
     soil: Soil
     load: float
-    sinkage_model: str
+    model: Model
 
     def summary(self) -> str:
         """A readable table of the fit."""
@@ -314,7 +316,7 @@ def _check_params(params, bounds, data) -> tuple[tuple[str, ...], dict[str, tupl
     unknown = [p for p in params if p not in _FITTABLE]
     if unknown:
         raise ValueError(f"unknown parameter(s) {unknown}; fittable parameters are the Wheel and Soil "
-                         f"float fields {_FITTABLE}")
+                         f"float fields and the Model coefficients {_FITTABLE}")
     if len(set(params)) != len(params):
         raise ValueError(f"params {params} contain duplicates")
     per_row = [p for p in params if p in data and p in CONDITION_COLUMNS]
@@ -337,9 +339,9 @@ def _check_params(params, bounds, data) -> tuple[tuple[str, ...], dict[str, tupl
     return params, out
 
 
-def _row_vectors(table, wheel: Wheel, soil: Soil, load: float) -> np.ndarray:
-    """(rows, 17) packed parameter vectors of the data rows at the starting parameters."""
-    base = np.asarray(pack_parameters(wheel, soil, load, 0.0), float)
+def _row_vectors(table, wheel: Wheel, soil: Soil, load: float, model: Model) -> np.ndarray:
+    """(rows, P) packed parameter vectors of the data rows at the starting parameters."""
+    base = np.asarray(pack_parameters(wheel, soil, load, 0.0, model), float)
     if base.ndim != 1:
         raise ValueError("calibrate takes scalar wheel and soil fields (per-row conditions go in the data)")
     rows = np.repeat(base[None, :], table["slip"].shape[0], axis=0)
@@ -361,7 +363,7 @@ def _failed_rows_message(status: np.ndarray, table, context: str) -> str:
 
 
 def calibrate(data, wheel: Wheel, soil: Soil, load: float, params: Sequence[str] = ("lam", "rebound"),
-              sinkage_model: str = "lyasko", bounds: Mapping[str, tuple] | None = None, *,
+              model: Model | None = None, bounds: Mapping[str, tuple] | None = None, *,
               initial: Mapping[str, float] | None = None, scales: Mapping[str, float] | None = None,
               max_iterations: int = 100, xtol: float = 1e-10, ftol: float = 1e-14, gtol: float = 1e-10,
               nodes: int = DEFAULT_NODES) -> CalibrationResult:
@@ -370,11 +372,13 @@ def calibrate(data, wheel: Wheel, soil: Soil, load: float, params: Sequence[str]
     Args:
         data: CSV path or mapping of 1-D arrays with columns slip (-) and any of sinkage (m),
             drawbar_pull (N), torque (N·m); optional per-row load (N), diameter (m),
-            width (m). Missing values: NaN / empty cells. See `load_data`.
+            width (m), lug_height (m). Missing values: NaN / empty cells. See `load_data`.
         wheel, soil: the starting point and every field that is not fitted.
         load: the test load W (N) for rows without a `load` value.
-        params: names of `Wheel`/`Soil` float fields to fit (default lam and rebound).
-        sinkage_model: "lyasko" (the source's) or "equilibrium".
+        params: names of `Wheel`/`Soil` float fields or `Model` coefficients (a0, a1,
+            lug_effect) to fit (default lam and rebound).
+        model: the `Model` (default `Model()`); its coefficients are the starting values of
+            fitted ones and the values of the others.
         bounds: {name: (lower, upper)} (None for an open side); default `default_bounds`.
         initial: optional starting values {name: value} overriding the wheel/soil fields.
         scales: {quantity: s_q} residual scales (units of the quantity); default the RMS of
@@ -392,8 +396,7 @@ def calibrate(data, wheel: Wheel, soil: Soil, load: float, params: Sequence[str]
             than parameters, out-of-range inputs, or data rows the model cannot represent at
             the starting point.
     """
-    if sinkage_model not in SINKAGE_MODELS:
-        raise ValueError(f"sinkage_model = {sinkage_model!r} is not one of {SINKAGE_MODELS}")
+    model = as_model(model)
     table = load_data(data)
     params, bounds = _check_params(params, bounds, table)
     present = [q for q in DATA_QUANTITIES if q in table]
@@ -427,7 +430,8 @@ def calibrate(data, wheel: Wheel, soil: Soil, load: float, params: Sequence[str]
             raise ValueError(f"scales given for {unknown}; quantities are {tuple(DATA_QUANTITIES)}")
     scale_vec = np.array([scale_of.get(q, 1.0) for q in QUANTITIES])
 
-    start = {p: float(getattr(wheel, p) if p in WHEEL_RANGES else getattr(soil, p)) for p in params}
+    owner = lambda p: wheel if p in WHEEL_RANGES else soil if p in SOIL_RANGES else model
+    start = {p: float(getattr(owner(p), p)) for p in params}
     if initial is not None:
         unknown = sorted(set(initial) - set(params))
         if unknown:
@@ -445,11 +449,12 @@ def calibrate(data, wheel: Wheel, soil: Soil, load: float, params: Sequence[str]
 
     wheel0 = wheel.replace(**{p: start[p] for p in params if p in WHEEL_RANGES})
     soil0 = soil.replace(**{p: start[p] for p in params if p in SOIL_RANGES})
-    condition_wheel = wheel0.replace(**{c: table[c][np.isfinite(table[c])] for c in ("diameter", "width")
+    model0 = model.replace(**{p: start[p] for p in params if p in MODEL_RANGES})
+    condition_wheel = wheel0.replace(**{c: table[c][np.isfinite(table[c])] for c in ("diameter", "width", "lug_height")
                                         if c in table and np.any(np.isfinite(table[c]))})
     loads = table["load"][np.isfinite(table["load"])] if "load" in table else np.asarray([])
-    validate_inputs(condition_wheel, soil0, np.concatenate([[float(load)], loads]), table["slip"])
-    vectors = _row_vectors(table, wheel0, soil0, float(load))
+    validate_inputs(condition_wheel, soil0, np.concatenate([[float(load)], loads]), table["slip"], model0)
+    vectors = _row_vectors(table, wheel0, soil0, float(load), model0)
     index = np.array([_INDEX[p] for p in params])
     dtype = jnp.result_type(float)
 
@@ -458,7 +463,7 @@ def calibrate(data, wheel: Wheel, soil: Soil, load: float, params: Sequence[str]
         p = np.array([transforms[name].value(x) for name, x in zip(params, u)])
         v = vectors.copy()
         v[:, index] = p
-        sens = sensitivity_rows(jnp.asarray(v, dtype), wheel.rigid, sinkage_model, nodes)
+        sens = sensitivity_rows(jnp.asarray(v, dtype), model, nodes)
         y = np.asarray(sens.value, float)
         jac = np.asarray(sens.derivative, float)[:, :, index]          # (rows, 3, k) dy/dp
         r = np.where(observed, (y - measured) / scale_vec, 0.0)[observed]
@@ -564,6 +569,7 @@ def calibrate(data, wheel: Wheel, soil: Soil, load: float, params: Sequence[str]
 
     fitted_wheel = wheel.replace(**{n: values[n] for n in params if n in WHEEL_RANGES})
     fitted_soil = soil.replace(**{n: values[n] for n in params if n in SOIL_RANGES})
+    fitted_model = model.replace(**{n: values[n] for n in params if n in MODEL_RANGES})
     return CalibrationResult(
         values=values,
         stderr={name: float(e) for name, e in zip(params, stderr_vec)},
@@ -592,5 +598,5 @@ def calibrate(data, wheel: Wheel, soil: Soil, load: float, params: Sequence[str]
         wheel=fitted_wheel,
         soil=fitted_soil,
         load=float(load),
-        sinkage_model=sinkage_model,
+        model=fitted_model,
     )

@@ -1,9 +1,12 @@
 """`flexwheel` command line: argument parsing and printing only.
 
     flexwheel predict --diameter 1.0 --width 0.3 --load 4000 --slip 0 0.1 0.2 [--gravity 1.62] [--json]
+    flexwheel predict --model wong_reece --model wong_reece+lugs --lug-height 0.01
 
-Without --model/--rigid/--flexible it prints every combination of sinkage model and
-wheel kind (flexible and rigid), which is the reference wheel's traction table.
+--model chooses the contact family (repeatable: flexible, rigid, wong_reece, wong_reece+lugs);
+--sinkage the sinkage model of the source's contacts (repeatable); --bulldozing and --tread
+override the family's default terms. Without --model it prints the flexible and rigid
+wheels with both sinkage models, which is the reference wheel's traction table.
 """
 
 from __future__ import annotations
@@ -28,6 +31,28 @@ QUANTITIES = (
 )
 
 
+#: --model names: the contact families, and Wong–Reece with the grouser-tip lug model.
+MODEL_NAMES = ("flexible", "rigid", "wong_reece", "wong_reece+lugs")
+
+
+def _models(args):
+    """(title, fw.Model) for every requested combination of --model and --sinkage (ValueError on a bad one)."""
+    import flexwheel_jax as fw
+
+    out = []
+    for name in args.model or ["flexible", "rigid"]:
+        contact, _, lugs = name.partition("+")
+        sinkages = [None] if contact == "wong_reece" else (args.sinkage or ["lyasko", "equilibrium"])
+        for sinkage in sinkages:
+            model = fw.Model(contact=contact, sinkage=sinkage, bulldozing=args.bulldozing,
+                             tread="lugs" if lugs else args.tread, a0=args.a0, a1=args.a1)
+            title = f"{contact} wheel, {sinkage} sinkage" if sinkage else f"{name.replace('+', ' + ')} (Wong–Reece)"
+            extras = [f"{term} {getattr(model, term)}" for term in ("bulldozing", "tread")
+                      if getattr(model, term) != getattr(fw.Model(contact=contact), term) and getattr(model, term) != "lugs"]
+            out.append((title + "".join(f", {e}" for e in extras), model))
+    return out
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="flexwheel", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -42,30 +67,41 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--slip", type=float, nargs="+", default=[0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8],
                    help="slip ratios in [0, 1) [0 0.1 ... 0.8]")
     p.add_argument("--gravity", type=float, default=9.81, help="gravity (m/s^2): 9.81 soil bin, 1.62 Moon [9.81]")
-    p.add_argument("--model", choices=("lyasko", "equilibrium"), action="append",
-                   help="sinkage model (repeatable) [both]")
-    kind = p.add_mutually_exclusive_group()
-    kind.add_argument("--rigid", action="store_true", help="only the rigid-rim baseline")
-    kind.add_argument("--flexible", action="store_true", help="only the flexible wheel")
+    p.add_argument("--model", choices=MODEL_NAMES, action="append",
+                   help="contact family (repeatable) [flexible and rigid]")
+    p.add_argument("--sinkage", choices=("lyasko", "equilibrium"), action="append",
+                   help="sinkage model of the source's contacts (repeatable) [both]; Wong–Reece always balances")
+    p.add_argument("--bulldozing", choices=("source", "none"), default=None,
+                   help="bulldozing term R_b (Eq. 27) [source; wong_reece: none]")
+    p.add_argument("--tread", choices=("source", "none"), default=None,
+                   help="tread term F_p (Eq. 32) [source; wong_reece: none]")
+    p.add_argument("--a0", type=float, default=0.4, help="Wong–Reece theta_m = (a0 + a1 i) theta_1: a0 (-) [0.4]")
+    p.add_argument("--a1", type=float, default=0.2, help="Wong–Reece a1 (-) [0.2]")
     p.add_argument("--float32", action="store_true", help="run in float32 (default float64)")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     return parser
 
 
 def _table(title: str, slips, result) -> str:
+    """The table of one result: a row per slip, an invalid slip's reasons after its slip.
+
+    Column widths come from the header and the valid rows only, so a reason never widens a column.
+    """
+    from .status import describe
+
     heads = ["slip"] + [f"{short} [{unit}]" for _, short, unit, _ in QUANTITIES]
-    rows = []
+    rows = []  # (cells, reason): an invalid slip has only its slip cell and a reason
     for index, slip in enumerate(slips):
-        if int(result.status[index]) != 0:
-            from .status import describe
-            rows.append([f"{slip:.2f}", "invalid: " + "; ".join(describe(int(result.status[index])))])
+        status = int(result.status[index])
+        if status != 0:
+            rows.append(([f"{slip:.2f}"], "invalid: " + "; ".join(describe(status))))
             continue
-        rows.append([f"{slip:.2f}"] + [f"{float(getattr(result, name)[index]) * scale:.2f}"
-                                       for name, _, _, scale in QUANTITIES])
-    widths = [max(len(h), *(len(r[i]) for r in rows if len(r) > i)) for i, h in enumerate(heads)]
-    line = lambda cells: "  ".join(c.rjust(widths[i]) if i < len(widths) and len(cells) == len(heads) else c
-                                   for i, c in enumerate(cells))
-    return "\n".join([title, line(heads)] + [line(r) for r in rows])
+        rows.append(([f"{slip:.2f}"] + [f"{float(getattr(result, name)[index]) * scale:.2f}"
+                                        for name, _, _, scale in QUANTITIES], ""))
+    widths = [max([len(h)] + [len(cells[i]) for cells, _ in rows if len(cells) > i]) for i, h in enumerate(heads)]
+    line = lambda cells: "  ".join(c.rjust(widths[i]) for i, c in enumerate(cells))
+    body = [line(cells) + (f"  {reason}" if reason else "") for cells, reason in rows]
+    return "\n".join([title, line(heads)] + body)
 
 
 def predict(args) -> int:
@@ -78,18 +114,14 @@ def predict(args) -> int:
     import flexwheel_jax as fw
 
     soil = fw.JLU_M1.replace(gravity=args.gravity)
-    models = args.model or ["lyasko", "equilibrium"]
-    kinds = [False] if args.flexible else [True] if args.rigid else [False, True]
     slips = jnp.asarray(args.slip)
+    wheel = fw.Wheel(diameter=args.diameter, width=args.width, lam=args.lam,
+                     lug_height=args.lug_height, rebound=args.rebound)
     out = []
     try:
-        for rigid in kinds:
-            wheel = fw.Wheel(diameter=args.diameter, width=args.width, lam=args.lam,
-                             lug_height=args.lug_height, rebound=args.rebound, rigid=rigid)
-            fw.validate_inputs(wheel, soil, args.load, slips)
-            for model in models:
-                result = fw.traction(wheel, soil, args.load, slips, sinkage_model=model, check=False)
-                out.append((("rigid" if rigid else "flexible"), model, result))
+        for title, model in _models(args):
+            fw.validate_inputs(wheel, soil, args.load, slips, model)
+            out.append((title, model, fw.traction(wheel, soil, args.load, slips, model=model, check=False)))
     except ValueError as error:
         print(f"flexwheel: error: {error}", file=sys.stderr)
         return 2
@@ -97,19 +129,28 @@ def predict(args) -> int:
         payload = {
             "inputs": {k: v for k, v in vars(args).items() if k not in ("command", "json")},
             "results": [
-                {"wheel": kind, "sinkage_model": model, "slip": list(map(float, args.slip)),
+                {"title": title, "model": model.choices(), "slip": list(map(float, args.slip)),
                  "valid": [bool(v) for v in result.valid],
                  **{name: [float(v) for v in getattr(result, name)] for name, *_ in QUANTITIES}}
-                for kind, model, result in out
+                for title, model, result in out
             ],
         }
         print(json.dumps(payload, indent=2))
         return 0
     print(f"D = {args.diameter} m, B = {args.width} m, lambda = {args.lam}, W = {args.load} N, "
           f"JLU-M-1, g = {args.gravity} m/s^2")
-    for kind, model, result in out:
+    for title, _, result in out:
         print()
-        print(_table(f"{kind} wheel, {model} sinkage", args.slip, result))
+        print(_table(title, args.slip, result))
+    return _exit_status(out)
+
+
+def _exit_status(out) -> int:
+    """1 when some table has no valid slip (its reasons are in the table), else 0."""
+    empty = [title for title, _, result in out if not any(map(bool, result.valid))]
+    if empty:
+        print(f"flexwheel: error: no valid slip for the {'; '.join(empty)} (reasons in the table)", file=sys.stderr)
+        return 1
     return 0
 
 

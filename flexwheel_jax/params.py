@@ -1,7 +1,8 @@
 """Soil and wheel parameters: frozen pytrees with named SI fields, presets and range checks.
 
 Every float field is a pytree leaf, so it can be traced, batched with `jax.vmap` and
-differentiated. `Wheel.rigid` is static metadata (it selects a different static balance).
+differentiated. Which equations use them (flexible or rigid wheel, Wong–Reece, ...) is the
+`flexwheel_jax.Model`'s choice, not a field of the wheel.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ __all__ = [
     "WHEEL_RANGES",
     "validate_inputs",
     "inputs_in_range",
+    "slip_in_range",
     "canonicalize",
     "is_concrete",
 ]
@@ -69,7 +71,7 @@ class Soil:
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
 class Wheel:
-    """Flexible metal wheel (one rigid rim, twin elastic carcasses, tread strips).
+    """A wheel: the flexible metal wheel's fields, of which the rigid models use a subset.
 
     Attributes:
         diameter: outer diameter D (m); radius r = D/2.
@@ -77,9 +79,12 @@ class Wheel:
         lam: equivalent-width coefficient lambda (-), B* = lam * B (Eq. 6).
         k1: linear coefficient of the hard-ground load–deformation fit W1 = k1 d + k2 d^2 (N/m), Eq. 1.
         k2: quadratic coefficient of that fit (N/m^2).
-        lug_height: tread-strip (lug) height h_b (m), Eq. 32.
-        rebound: rear rebound ratio rho (-): rear sinkage = rho * front sinkage.
-        rigid: static flag; True gives the rigid-rim baseline (no deformation).
+        lug_height: tread-strip (lug, grouser) height h_b (m): Eq. 32 for the source's tread,
+            the grouser height of the Wong–Reece "lugs" tread.
+        rebound: rear rebound ratio rho (-): rear sinkage = rho * front sinkage (source's contacts).
+
+    Rigid models (`Model(contact="rigid")`, `"wong_reece"`) ignore k1, k2 (and Wong–Reece
+    ignores rebound); the family is chosen by `flexwheel_jax.Model`.
     """
 
     diameter: ArrayLike
@@ -89,7 +94,6 @@ class Wheel:
     k2: ArrayLike = 4187.66e3
     lug_height: ArrayLike = 0.0015
     rebound: ArrayLike = 0.3
-    rigid: bool = dataclasses.field(default=False, metadata=dict(static=True))
 
     replace = _replace
 
@@ -179,12 +183,17 @@ def _check_field(owner: str, name: str, value: Any, rng: _Range) -> None:
         )
 
 
-def validate_inputs(wheel: Wheel, soil: Soil, load=None, slip=None) -> None:
+def validate_inputs(wheel: Wheel, soil: Soil, load=None, slip=None, model=None) -> None:
     """Raise `ValueError` naming the field, its value and its valid range.
 
-    Only concrete (non-traced) values are checked; traced values are checked
-    per lane by `inputs_in_range`, which feeds the results' validity flag.
+    `model` (a `flexwheel_jax.Model`, default `Model()`) adds its coefficients' ranges and
+    decides whether the wheel needs a stiffness (flexible contact only). Only concrete
+    (non-traced) values are checked; traced values are checked per lane by
+    `inputs_in_range`, which feeds the results' validity flag.
     """
+    from .model import MODEL_RANGES, as_model
+
+    model = as_model(model)
     for name, rng in WHEEL_RANGES.items():
         value = getattr(wheel, name)
         if _is_concrete(value):
@@ -207,13 +216,26 @@ def validate_inputs(wheel: Wheel, soil: Soil, load=None, slip=None) -> None:
                 f"Bekker modulus kc/B* + kphi = {bad:g} N/m^(n+2) must be > 0 "
                 "(Soil.kc is too negative for this equivalent width)"
             )
-    if _is_concrete(wheel.k1) and _is_concrete(wheel.k2) and not wheel.rigid:
+    if _is_concrete(wheel.k1) and _is_concrete(wheel.k2) and not model.rigid:
         if not np.all((np.asarray(wheel.k1) > 0) | (np.asarray(wheel.k2) > 0)):
             raise ValueError("Wheel.k1 and Wheel.k2 are both 0: a flexible wheel needs a stiffness > 0")
+    for name, rng in MODEL_RANGES.items():
+        value = getattr(model, name)
+        if _is_concrete(value):
+            _check_field("Model.", name, value, rng)
+    if model.contact == "wong_reece" and slip is not None and is_concrete(model.a0, model.a1, slip):
+        ratio = np.asarray(model.a0, float) + np.asarray(model.a1, float) * np.asarray(slip, float)
+        if not np.all((ratio > 0) & (ratio < 1)):
+            bad = np.ravel(ratio[~((ratio > 0) & (ratio < 1))] if np.ndim(ratio) else ratio)[0]
+            raise ValueError(f"Model.a0 + Model.a1 * slip = {bad:g} is outside (0, 1): the Wong–Reece angle "
+                             "of maximum stress theta_m = (a0 + a1 i) theta_1 must lie inside the contact")
 
 
-def inputs_in_range(wheel: Wheel, soil: Soil, load, slip=None):
+def inputs_in_range(wheel: Wheel, soil: Soil, load, slip=None, model=None):
     """Per-lane boolean: every field inside its valid range (traceable)."""
+    from .model import MODEL_RANGES, as_model
+
+    model = as_model(model)
     ok = jnp.asarray(True)
     for name, rng in WHEEL_RANGES.items():
         v = getattr(wheel, name)
@@ -222,11 +244,26 @@ def inputs_in_range(wheel: Wheel, soil: Soil, load, slip=None):
         v = getattr(soil, name)
         ok = ok & jnp.isfinite(v) & _in_range(v, rng)
     ok = ok & jnp.isfinite(load) & _in_range(load, OPERATING_RANGES["load"])
-    if slip is not None:
-        ok = ok & jnp.isfinite(slip) & _in_range(slip, OPERATING_RANGES["slip"])
     ok = ok & (soil.kc / (wheel.lam * wheel.width) + soil.kphi > 0)
-    if not wheel.rigid:
+    if not model.rigid:
         ok = ok & ((wheel.k1 > 0) | (wheel.k2 > 0))
+    for name, rng in MODEL_RANGES.items():
+        v = getattr(model, name)
+        ok = ok & jnp.isfinite(v) & _in_range(v, rng)
+    if slip is not None:
+        ok = ok & slip_in_range(slip, model)
+    return ok
+
+
+def slip_in_range(slip, model=None):
+    """Per-lane boolean: the slip is in [0, 1) and, for Wong–Reece, 0 < a0 + a1 slip < 1 (traceable)."""
+    from .model import as_model
+
+    model = as_model(model)
+    ok = jnp.isfinite(slip) & _in_range(slip, OPERATING_RANGES["slip"])
+    if model.contact == "wong_reece":
+        ratio = model.a0 + model.a1 * slip
+        ok = ok & (ratio > 0) & (ratio < 1)
     return ok
 
 
@@ -241,26 +278,30 @@ def _common_float_dtype(leaves):
     return dtype
 
 
-def canonicalize(wheel: Wheel, soil: Soil, load, slip=None):
+def canonicalize(wheel: Wheel, soil: Soil, load, slip=None, model=None):
     """Cast every field to one floating dtype and replace out-of-range lanes by safe values.
 
-    Returns (wheel, soil, load, slip, in_range). Lanes whose inputs are out of range are
-    computed at the reference wheel/soil so that they stay finite (no NaN can leak into
-    valid lanes or gradients); `in_range` marks them for the status flag.
+    Returns (wheel, soil, load, slip, model, in_range). Lanes whose inputs are out of range
+    are computed at the reference wheel/soil/model so that they stay finite (no NaN can leak
+    into valid lanes or gradients); `in_range` marks them for the status flag.
     """
-    leaves = jax.tree_util.tree_leaves((wheel, soil, load, slip))
+    from .model import MODEL_FIELDS, Model, as_model
+
+    model = as_model(model)
+    leaves = jax.tree_util.tree_leaves((wheel, soil, load, slip, model))
     dtype = _common_float_dtype(leaves)
     cast = lambda tree: jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), tree)
-    wheel, soil, load = cast(wheel), cast(soil), cast(load)
+    wheel, soil, load, model = cast(wheel), cast(soil), cast(load), cast(model)
     slip = None if slip is None else cast(slip)
-    ok = inputs_in_range(wheel, soil, load, slip)
+    ok = inputs_in_range(wheel, soil, load, slip, model)
     pick = lambda x, ref: jnp.where(ok, x, jnp.asarray(ref, dtype))
-    wheel = Wheel(**{f: pick(getattr(wheel, f), getattr(REFERENCE_WHEEL, f)) for f in WHEEL_RANGES},
-                  rigid=wheel.rigid)
+    wheel = Wheel(**{f: pick(getattr(wheel, f), getattr(REFERENCE_WHEEL, f)) for f in WHEEL_RANGES})
     soil = Soil(**{f: pick(getattr(soil, f), getattr(JLU_M1, f)) for f in SOIL_RANGES})
+    reference_model = Model()
+    model = model.replace(**{f: pick(getattr(model, f), getattr(reference_model, f)) for f in MODEL_FIELDS})
     load = pick(load, 4000.0)
     slip = None if slip is None else pick(slip, 0.2)
-    return wheel, soil, load, slip, ok
+    return wheel, soil, load, slip, model, ok
 
 
 def is_concrete(*trees) -> bool:

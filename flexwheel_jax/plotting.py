@@ -137,13 +137,13 @@ def script_parser(description: str, epilog: str | None = None, *, out_help: str 
 
 
 def add_design_point(parser: argparse.ArgumentParser, slip_help: str = "slip ratio i of the design point (-)") -> None:
-    """Add the options of one operating point: --diameter, --width, --lam, --load, --slip, --gravity, --sinkage-model.
+    """Add the options of one operating point: --diameter, --width, --lam, --load, --slip, --gravity, --model.
 
     Defaults: the reference wheel (D 1.0 m, B 0.3 m, lambda 0.75) at W = 4000 N, i = 0.2, on
-    JLU-M-1 at g = 9.81 m/s^2 (soil-bin conditions), Lyasko slip sinkage. SI units.
+    JLU-M-1 at g = 9.81 m/s^2 (soil-bin conditions), the default `Model()` (flexible wheel,
+    Lyasko slip sinkage). SI units. `model_from_args(args)` turns the options into a `Model`.
     """
     from .params import REFERENCE_WHEEL          # the physics stays importable without matplotlib
-    from .traction import SINKAGE_MODELS
 
     parser.add_argument("--diameter", type=float, default=float(REFERENCE_WHEEL.diameter), help="wheel diameter D (m)")
     parser.add_argument("--width", type=float, default=float(REFERENCE_WHEEL.width), help="wheel width B (m)")
@@ -152,7 +152,29 @@ def add_design_point(parser: argparse.ArgumentParser, slip_help: str = "slip rat
     parser.add_argument("--load", type=float, default=4000.0, help="vertical wheel load W (N)")
     parser.add_argument("--slip", type=float, default=0.2, help=slip_help)
     parser.add_argument("--gravity", type=float, default=9.81, help="gravity of the soil environment (m/s^2)")
-    parser.add_argument("--sinkage-model", choices=SINKAGE_MODELS, default="lyasko")
+    add_model_options(parser)
+
+
+def add_model_options(parser: argparse.ArgumentParser) -> None:
+    """Add --contact, --sinkage, --bulldozing, --tread (the static choices of `fw.Model`; defaults per contact)."""
+    from .model import BULLDOZING, CONTACTS, SINKAGES, TREADS
+
+    parser.add_argument("--contact", choices=CONTACTS, default="flexible", help="contact family [flexible]")
+    parser.add_argument("--sinkage", choices=SINKAGES, default=None,
+                        help="sinkage model of the source's contacts [lyasko; wong_reece: equilibrium]")
+    parser.add_argument("--bulldozing", choices=BULLDOZING, default=None,
+                        help="bulldozing term [source; wong_reece: none]")
+    parser.add_argument("--tread", choices=TREADS, default=None, help="tread term [source; wong_reece: none]")
+
+
+def model_from_args(args):
+    """The `fw.Model` of the options added by `add_model_options` (a clear SystemExit on a bad combination)."""
+    from .model import Model
+
+    try:
+        return Model(contact=args.contact, sinkage=args.sinkage, bulldozing=args.bulldozing, tread=args.tread)
+    except ValueError as error:
+        raise SystemExit(f"error: {error}") from None
 
 
 def output_dir(path: Path | str) -> Path:

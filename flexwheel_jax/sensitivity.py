@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import sys
 from collections.abc import Mapping, Sequence
 
 import jax
@@ -35,13 +36,15 @@ import numpy as np
 from jaxtyping import Array, ArrayLike, Float, Int
 
 from . import status as st
+from .model import MODEL_FIELDS, MODEL_RANGES, Model, as_model
 from .params import OPERATING_RANGES, SOIL_RANGES, WHEEL_RANGES, Soil, Wheel
 from .quadrature import DEFAULT_NODES
-from .traction import SINKAGE_MODELS, traction_point
+from .traction import traction_point
 
 __all__ = [
     "WHEEL_FIELDS",
     "SOIL_FIELDS",
+    "MODEL_FIELDS",
     "OPERATING_FIELDS",
     "PARAMETERS",
     "PARAMETER_UNITS",
@@ -69,11 +72,12 @@ WHEEL_FIELDS: tuple[str, ...] = tuple(WHEEL_RANGES)
 SOIL_FIELDS: tuple[str, ...] = tuple(SOIL_RANGES)
 #: Operating-point inputs.
 OPERATING_FIELDS: tuple[str, ...] = ("load", "slip")
-#: Every float input of the model, the order of the packed parameter vector.
-PARAMETERS: tuple[str, ...] = WHEEL_FIELDS + SOIL_FIELDS + OPERATING_FIELDS
+#: Every float input of the model, the order of the packed parameter vector (the `Model`'s
+#: coefficients a0, a1, lug_effect included).
+PARAMETERS: tuple[str, ...] = WHEEL_FIELDS + SOIL_FIELDS + MODEL_FIELDS + OPERATING_FIELDS
 #: SI unit of each parameter.
 PARAMETER_UNITS: dict[str, str] = {
-    name: rng[4] for name, rng in {**WHEEL_RANGES, **SOIL_RANGES, **OPERATING_RANGES}.items()
+    name: rng[4] for name, rng in {**WHEEL_RANGES, **SOIL_RANGES, **MODEL_RANGES, **OPERATING_RANGES}.items()
 }
 #: Outputs whose sensitivities are computed (names of `Traction` fields).
 QUANTITIES: tuple[str, ...] = ("drawbar_pull", "sinkage", "torque")
@@ -96,34 +100,42 @@ def _float_dtype(*trees):
     return dtype
 
 
-def pack_parameters(wheel: Wheel, soil: Soil, load: ArrayLike, slip: ArrayLike) -> Float[Array, "... 17"]:
+def pack_parameters(wheel: Wheel, soil: Soil, load: ArrayLike, slip: ArrayLike,
+                    model: Model | None = None) -> Float[Array, "... P"]:
     """Stack every float input into one vector (last axis ordered as `PARAMETERS`, SI units).
 
     Array-valued fields broadcast against each other; the result has shape
-    broadcast_shape + (len(PARAMETERS),).
+    broadcast_shape + (len(PARAMETERS),). `model` supplies a0, a1, lug_effect (default `Model()`).
     """
-    dtype = _float_dtype(wheel, soil, load, slip)
-    values = [getattr(wheel, f) for f in WHEEL_FIELDS] + [getattr(soil, f) for f in SOIL_FIELDS] + [load, slip]
+    model = as_model(model)
+    dtype = _float_dtype(wheel, soil, load, slip, model)
+    values = ([getattr(wheel, f) for f in WHEEL_FIELDS] + [getattr(soil, f) for f in SOIL_FIELDS]
+              + [getattr(model, f) for f in MODEL_FIELDS] + [load, slip])
     values = [jnp.asarray(v, dtype) for v in values]
     shape = jnp.broadcast_shapes(*[v.shape for v in values])
     return jnp.stack([jnp.broadcast_to(v, shape) for v in values], axis=-1)
 
 
-def unpack_parameters(vector: Float[Array, " 17"], rigid: bool = False) -> tuple[Wheel, Soil, Array, Array]:
-    """Inverse of `pack_parameters` for one vector: (wheel, soil, load, slip)."""
-    wheel = Wheel(**{f: vector[_INDEX[f]] for f in WHEEL_FIELDS}, rigid=rigid)
+def unpack_parameters(vector: Float[Array, " P"], model: Model | None = None) -> tuple[Wheel, Soil, Array, Array, Model]:
+    """Inverse of `pack_parameters` for one vector: (wheel, soil, load, slip, model).
+
+    The model's static choices come from `model` (default `Model()`), its coefficients from the vector.
+    """
+    wheel = Wheel(**{f: vector[_INDEX[f]] for f in WHEEL_FIELDS})
     soil = Soil(**{f: vector[_INDEX[f]] for f in SOIL_FIELDS})
-    return wheel, soil, vector[_INDEX["load"]], vector[_INDEX["slip"]]
+    model = as_model(model).replace(**{f: vector[_INDEX[f]] for f in MODEL_FIELDS})
+    return wheel, soil, vector[_INDEX["load"]], vector[_INDEX["slip"]], model
 
 
-def model_outputs(vector: Float[Array, " 17"], rigid: bool = False, sinkage_model: str = "lyasko",
+def model_outputs(vector: Float[Array, " P"], model: Model | None = None,
                   nodes: int = DEFAULT_NODES) -> tuple[Float[Array, " 3"], Int[Array, ""]]:
     """(y, status) for one packed parameter vector: y = (DP (N), z' (m), T (N·m)) in `QUANTITIES` order.
 
     Traceable and differentiable; invalid inputs give finite placeholders and status != 0.
+    `model` gives the static choices (its coefficients are read from the vector).
     """
-    wheel, soil, load, slip = unpack_parameters(vector, rigid)
-    result = traction_point(wheel, soil, load, slip, sinkage_model, nodes)
+    wheel, soil, load, slip, model = unpack_parameters(vector, model)
+    result = traction_point(wheel, soil, load, slip, model, nodes)
     return jnp.stack([getattr(result, q) for q in QUANTITIES]), result.status
 
 
@@ -175,12 +187,12 @@ class Sensitivity:
         return {q: {p: np.asarray(self.get(q, p, kind)) for p in self.parameters} for q in self.quantities}
 
 
-def _sensitivity_point(vector, rigid, sinkage_model, nodes) -> Sensitivity:
-    # One forward-mode Jacobian: 17 tangents pushed through the model (and through the
+def _sensitivity_point(vector, model, nodes) -> Sensitivity:
+    # One forward-mode Jacobian: one tangent per parameter pushed through the model (and through the
     # implicit-function derivatives of the sinkage roots) in one pass. The outputs and the
     # status ride along as auxiliary data of the same pass (no second forward model).
     def outputs(v):
-        y, status = model_outputs(v, rigid, sinkage_model, nodes)
+        y, status = model_outputs(v, model, nodes)
         return y, (y, status)
 
     jac, (value, status) = jax.jacfwd(outputs, has_aux=True)(vector)
@@ -193,8 +205,8 @@ def _sensitivity_point(vector, rigid, sinkage_model, nodes) -> Sensitivity:
                        scaled_derivative=scaled, status=status)
 
 
-_sensitivity_batched = jax.jit(jax.vmap(_sensitivity_point, in_axes=(0, None, None, None)),
-                               static_argnums=(1, 2, 3))
+_sensitivity_batched = jax.jit(jax.vmap(_sensitivity_point, in_axes=(0, None, None)),
+                               static_argnums=(1, 2))
 
 #: Lanes per compiled call of the batched Jacobian. Every batch is padded to a multiple of
 #: this, so single points, slip curves and calibration data sets share one compilation.
@@ -221,26 +233,37 @@ def _in_blocks(fn, vectors, block):
     return jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs), *pieces)
 
 
-def sensitivity_rows(vectors: Float[Array, "N 17"], rigid: bool = False, sinkage_model: str = "lyasko",
+def _static_model(model: Model | None) -> Model:
+    """The model's static choices with default coefficients (a hashable jit argument; the
+    coefficients travel in the parameter vectors)."""
+    model = as_model(model)
+    return Model(contact=model.contact, sinkage=model.sinkage, bulldozing=model.bulldozing, tread=model.tread)
+
+
+def sensitivity_rows(vectors: Float[Array, "N P"], model: Model | None = None,
                      nodes: int = DEFAULT_NODES) -> Sensitivity:
-    """`Sensitivity` for N packed parameter vectors (rows ordered as `PARAMETERS`), shape (N, ...)."""
-    return _in_blocks(lambda v: _sensitivity_batched(v, rigid, sinkage_model, nodes), vectors, JACOBIAN_BLOCK)
+    """`Sensitivity` for N packed parameter vectors (rows ordered as `PARAMETERS`), shape (N, ...).
+
+    `model` gives the static choices; its coefficients are read from the vectors.
+    """
+    static = _static_model(model)
+    return _in_blocks(lambda v: _sensitivity_batched(v, static, nodes), vectors, JACOBIAN_BLOCK)
 
 
 def elasticities(wheel: Wheel, soil: Soil, load: ArrayLike, slip: ArrayLike, *,
-                 sinkage_model: str = "lyasko", nodes: int = DEFAULT_NODES) -> Sensitivity:
+                 model: Model | None = None, nodes: int = DEFAULT_NODES) -> Sensitivity:
     """Elasticities (p/y) dy/dp of drawbar pull, sinkage and torque w.r.t. every float input.
 
     Parameters p: every float field of `Wheel` (diameter, width, lam, k1, k2, lug_height,
-    rebound), of `Soil` (n, kc, kphi, c, phi, K, density, gravity), the load W (N) and the
-    slip i (-). All derivatives come from one `jax.jacfwd` of the packed model, jitted and
+    rebound), of `Soil` (n, kc, kphi, c, phi, K, density, gravity), the `Model`'s coefficients
+    (a0, a1, lug_effect), the load W (N) and the slip i (-). All derivatives come from one `jax.jacfwd` of the packed model, jitted and
     vmapped over the broadcast batch of the inputs (e.g. an array of slips); the batch is
     evaluated in blocks of `JACOBIAN_BLOCK` lanes.
 
     Args:
         wheel, soil: the design and soil (fields may be arrays; they broadcast).
         load: vertical load W (N). slip: slip ratio i (-); an array gives one row per slip.
-        sinkage_model: "lyasko" or "equilibrium". nodes: quadrature nodes on the front arc (`quadrature.segment_nodes`).
+        model: the `Model` (default `Model()`). nodes: quadrature nodes on the front arc (`quadrature.segment_nodes`).
 
     Returns:
         A `Sensitivity` with batch shape = broadcast shape of the inputs. Invalid points
@@ -249,11 +272,9 @@ def elasticities(wheel: Wheel, soil: Soil, load: ArrayLike, slip: ArrayLike, *,
 
     Traceable: it can itself be called under `jit`/`vmap`/`grad`.
     """
-    if sinkage_model not in SINKAGE_MODELS:
-        raise ValueError(f"sinkage_model = {sinkage_model!r} is not one of {SINKAGE_MODELS}")
-    vectors = pack_parameters(wheel, soil, load, slip)
+    vectors = pack_parameters(wheel, soil, load, slip, model)
     shape = vectors.shape[:-1]
-    out = sensitivity_rows(vectors.reshape((-1, len(PARAMETERS))), wheel.rigid, sinkage_model, nodes)
+    out = sensitivity_rows(vectors.reshape((-1, len(PARAMETERS))), model, nodes)
     return jax.tree_util.tree_map(lambda x: x.reshape(shape + x.shape[1:]), out)
 
 
@@ -352,7 +373,7 @@ def _cov_per_field(cov, fields: Sequence[str]) -> dict[str, float]:
 
 def _check_fields(fields: Sequence[str]) -> tuple[str, ...]:
     fields = tuple(fields)
-    allowed = WHEEL_FIELDS + SOIL_FIELDS
+    allowed = WHEEL_FIELDS + SOIL_FIELDS + MODEL_FIELDS
     unknown = [f for f in fields if f not in allowed]
     if unknown:
         raise ValueError(f"unknown field(s) {unknown}; perturbable fields are {allowed}")
@@ -365,7 +386,8 @@ def _check_fields(fields: Sequence[str]) -> tuple[str, ...]:
 
 def draw_parameters(wheel: Wheel, soil: Soil, load: float, slip: float, *, cov=0.1,
                     samples: int = 100_000, seed: int = 0,
-                    fields: Sequence[str] = UNCERTAIN_SOIL_FIELDS) -> Float[Array, "samples 17"]:
+                    fields: Sequence[str] = UNCERTAIN_SOIL_FIELDS,
+                    model: Model | None = None) -> Float[Array, "samples P"]:
     """Packed parameter vectors of the Monte Carlo draws (rows ordered as `PARAMETERS`).
 
     p_f = p0_f (1 + cov_f Z_f) for f in `fields`, Z ~ N(0, I) from
@@ -376,7 +398,7 @@ def draw_parameters(wheel: Wheel, soil: Soil, load: float, slip: float, *, cov=0
     covs = _cov_per_field(cov, fields)
     if int(samples) < 1:
         raise ValueError(f"samples = {samples} must be >= 1")
-    nominal = pack_parameters(wheel, soil, load, slip)
+    nominal = pack_parameters(wheel, soil, load, slip, model)
     if nominal.ndim != 1:
         raise ValueError("monte_carlo takes a scalar design and operating point (got array-valued fields)")
     dtype = nominal.dtype
@@ -387,7 +409,7 @@ def draw_parameters(wheel: Wheel, soil: Soil, load: float, slip: float, *, cov=0
     return jnp.broadcast_to(nominal, (int(samples), nominal.shape[0])).at[:, index].set(perturbed)
 
 
-_outputs_batched = jax.jit(jax.vmap(model_outputs, in_axes=(0, None, None, None)), static_argnums=(1, 2, 3))
+_outputs_batched = jax.jit(jax.vmap(model_outputs, in_axes=(0, None, None)), static_argnums=(1, 2))
 
 #: Lanes per compiled call of the batched forward model (measured on 2 CPU cores: small
 #: batches are fastest, because all lanes of a vmapped root iteration run until the
@@ -395,7 +417,7 @@ _outputs_batched = jax.jit(jax.vmap(model_outputs, in_axes=(0, None, None, None)
 OUTPUT_BATCH = 64
 
 
-def outputs_rows(vectors: Float[Array, "N 17"], rigid: bool = False, sinkage_model: str = "lyasko",
+def outputs_rows(vectors: Float[Array, "N P"], model: Model | None = None,
                  nodes: int = DEFAULT_NODES, batch_size: int = OUTPUT_BATCH,
                  progress: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Model outputs (N, 3) in `QUANTITIES` order and status (N,) for N packed parameter vectors.
@@ -412,17 +434,62 @@ def outputs_rows(vectors: Float[Array, "N 17"], rigid: bool = False, sinkage_mod
     batch_size = int(batch_size)
     if batch_size < 1:
         raise ValueError(f"batch_size = {batch_size} must be >= 1")
-    fn = lambda v: _outputs_batched(v, rigid, sinkage_model, nodes)
+    static = _static_model(model)
+    fn = lambda v: _outputs_batched(v, static, nodes)
     if progress:
-        from tqdm.auto import tqdm
         ys, statuses = [], []
-        for start in tqdm(range(0, total, batch_size), unit="batch", desc="model evaluations"):
+        for start in progress_bar(range(0, total, batch_size), unit="batch", desc="model evaluations"):
             y, status = _in_blocks(fn, vectors[start:start + batch_size], batch_size)
             ys.append(np.asarray(y))
             statuses.append(np.asarray(status))
         return np.concatenate(ys), np.concatenate(statuses)
     y, status = _in_blocks(fn, vectors, batch_size)
     return np.asarray(y), np.asarray(status)
+
+
+def progress_bar(iterable=None, *, desc: str, unit: str, file=None, **kwargs):
+    """A tqdm bar on `file` (default stderr) where it can redraw itself, else plain lines.
+
+    On a terminal or in a notebook this is `tqdm.auto.tqdm(iterable, desc=..., unit=..., **kwargs)`.
+    Written to a file or a pipe a bar leaves a carriage-return fragment per refresh, so there
+    it is replaced by `_PlainProgress`: one line when it starts and one when it closes.
+    """
+    from tqdm.auto import tqdm
+    from tqdm.autonotebook import tqdm as chosen
+    from tqdm.std import tqdm as console
+
+    file = sys.stderr if file is None else file
+    if chosen is not console or getattr(file, "isatty", lambda: False)():
+        return tqdm(iterable, desc=desc, unit=unit, file=file, **kwargs)
+    return _PlainProgress(iterable, desc=desc, unit=unit, file=file)
+
+
+class _PlainProgress:
+    """The part of a tqdm bar the library uses, as two plain lines (start, close); no carriage returns."""
+
+    def __init__(self, iterable=None, *, desc: str, unit: str, file):
+        self.iterable, self.desc, self.unit, self.file = iterable, desc, unit.strip(), file
+        self.n, self.postfix, self.closed = 0, "", False
+        self.total = f" of {len(iterable)}" if hasattr(iterable, "__len__") else ""
+        print(f"{desc}: started", file=file, flush=True)
+
+    def __iter__(self):
+        for item in self.iterable:
+            yield item
+            self.n += 1
+        self.close()
+
+    def update(self, n: int = 1) -> None:
+        self.n += n
+
+    def set_postfix_str(self, s: str = "", refresh: bool = True) -> None:
+        self.postfix = s
+
+    def close(self) -> None:
+        if not self.closed:
+            self.closed = True
+            postfix = f" ({self.postfix})" if self.postfix else ""
+            print(f"{self.desc}: done at {self.unit} {self.n}{self.total}{postfix}", file=self.file, flush=True)
 
 
 def _statistics(x: np.ndarray, quantiles: Sequence[float]) -> QuantityStatistics:
@@ -439,7 +506,7 @@ def _statistics(x: np.ndarray, quantiles: Sequence[float]) -> QuantityStatistics
 
 def monte_carlo(wheel: Wheel, soil: Soil, load: float, slip: float, cov=0.1, samples: int = 100_000,
                 seed: int = 0, fields: Sequence[str] = UNCERTAIN_SOIL_FIELDS, *,
-                sinkage_model: str = "lyasko", nodes: int = DEFAULT_NODES,
+                model: Model | None = None, nodes: int = DEFAULT_NODES,
                 quantiles: Sequence[float] = (0.05, 0.5, 0.95),
                 chunk_size: int = OUTPUT_BATCH, progress: bool = False) -> MonteCarloSummary:
     """Monte Carlo propagation of independent normal parameter uncertainty through the model.
@@ -460,7 +527,7 @@ def monte_carlo(wheel: Wheel, soil: Soil, load: float, slip: float, cov=0.1, sam
         cov: coefficient of variation, one float for all fields or {field: cov}.
         samples: number of draws. seed: PRNG seed (`jax.random.key`).
         fields: names of `Wheel`/`Soil` float fields to perturb.
-        sinkage_model, nodes: as in `traction`.
+        model, nodes: as in `traction`.
         quantiles: probabilities of the reported quantiles.
         chunk_size: draws per vmapped call. progress: show a progress bar.
 
@@ -468,8 +535,6 @@ def monte_carlo(wheel: Wheel, soil: Soil, load: float, slip: float, cov=0.1, sam
         A `MonteCarloSummary` (statistics of drawbar pull, sinkage and torque, P(DP < 0),
         invalid counts, and the per-draw arrays).
     """
-    if sinkage_model not in SINKAGE_MODELS:
-        raise ValueError(f"sinkage_model = {sinkage_model!r} is not one of {SINKAGE_MODELS}")
     if int(chunk_size) < 1:
         raise ValueError(f"chunk_size = {chunk_size} must be >= 1")
     for p in quantiles:
@@ -477,11 +542,12 @@ def monte_carlo(wheel: Wheel, soil: Soil, load: float, slip: float, cov=0.1, sam
             raise ValueError(f"quantile probability {p} is outside [0, 1]")
     fields = _check_fields(fields)
     covs = _cov_per_field(cov, fields)
-    vectors = draw_parameters(wheel, soil, load, slip, cov=covs, samples=samples, seed=seed, fields=fields)
+    vectors = draw_parameters(wheel, soil, load, slip, cov=covs, samples=samples, seed=seed, fields=fields,
+                              model=model)
     # The nominal point rides along as row 0 of the same batched call (no extra compilation).
-    nominal = pack_parameters(wheel, soil, load, slip)
-    values, status = outputs_rows(jnp.concatenate([nominal[None, :], vectors]), wheel.rigid,
-                                  sinkage_model, nodes, chunk_size, progress=progress)
+    nominal = pack_parameters(wheel, soil, load, slip, model)
+    values, status = outputs_rows(jnp.concatenate([nominal[None, :], vectors]), model,
+                                  nodes, chunk_size, progress=progress)
     nominal_y, values, status = values[:1], values[1:], status[1:]
     valid = status == 0
     n_valid = int(np.count_nonzero(valid))

@@ -30,12 +30,13 @@ from jaxtyping import Array, ArrayLike
 from . import status as st
 from .contact import arc_support, static_rule
 from .geometry import angle_from_height, edge_from_height, hard_ground_load, sin_small
+from .model import Model, as_model, contact_family
 from .params import Soil, Wheel, canonicalize, is_concrete, validate_inputs
 from .quadrature import DEFAULT_NODES
 from .roots import increasing_root
 from .soil_mechanics import bekker_modulus, safe_power
 
-__all__ = ["StaticState", "static_sinkage", "solve_static"]
+__all__ = ["StaticState", "static_sinkage", "solve_static", "flexible_balance", "rigid_balance", "broadcast_map"]
 
 #: The log-space brackets span exp(-20) ~ 2e-9 of the upper angle (far below any root in the box).
 _LOG_BRACKET = 20.0
@@ -83,7 +84,8 @@ def _log_tolerance(x) -> float:
     return 32.0 * float(jnp.finfo(jnp.result_type(x)).eps)
 
 
-def _flexible_balance(wheel: Wheel, soil: Soil, load, nodes: int):
+def flexible_balance(wheel: Wheel, soil: Soil, load, model=None, nodes: int = DEFAULT_NODES) -> StaticState:
+    """Static balance of the flexible wheel, 2 F1 + W1 = W (Eq. 1–11; module docstring). Canonical scalar inputs."""
     radius = wheel.radius
     eq_width = wheel.equivalent_width
     modulus = bekker_modulus(soil.kc, soil.kphi, eq_width)
@@ -142,7 +144,8 @@ def _flexible_balance(wheel: Wheel, soil: Soil, load, nodes: int):
     )
 
 
-def _rigid_balance(wheel: Wheel, soil: Soil, load, nodes: int):
+def rigid_balance(wheel: Wheel, soil: Soil, load, model=None, nodes: int = DEFAULT_NODES) -> StaticState:
+    """Static balance of the rigid rim, W = 2 B* k r^(n+1) int_0^theta_1 (...) cos t dt (module docstring)."""
     radius = wheel.radius
     eq_width = wheel.equivalent_width
     modulus = bekker_modulus(soil.kc, soil.kphi, eq_width)
@@ -187,25 +190,28 @@ def _rigid_balance(wheel: Wheel, soil: Soil, load, nodes: int):
     )
 
 
-def solve_static(wheel: Wheel, soil: Soil, load, nodes: int = DEFAULT_NODES) -> StaticState:
-    """Static balance on canonical (same-dtype, in-range) inputs; traceable, no checks.
+def solve_static(wheel: Wheel, soil: Soil, load, model: Model | None = None,
+                 nodes: int = DEFAULT_NODES) -> StaticState:
+    """Static balance of `model`'s contact family on canonical (same-dtype, in-range) inputs; traceable, no checks.
 
     Prefer `static_sinkage`, which validates and canonicalises. Scalar inputs only:
     batch with `jax.vmap`.
     """
-    if wheel.rigid:
-        return _rigid_balance(wheel, soil, load, nodes)
-    return _flexible_balance(wheel, soil, load, nodes)
+    model = as_model(model)
+    return contact_family(model).static(wheel, soil, load, model, nodes)
 
 
-def static_sinkage(wheel: Wheel, soil: Soil, load: ArrayLike, *, nodes: int = DEFAULT_NODES,
-                   check: bool = True) -> StaticState:
+def static_sinkage(wheel: Wheel, soil: Soil, load: ArrayLike, *, model: Model | None = None,
+                   nodes: int = DEFAULT_NODES, check: bool = True) -> StaticState:
     """Static sinkage and deformation of a wheel under a vertical load (Eq. 1–11).
 
     Args:
-        wheel: the wheel (`Wheel`; `rigid=True` for the rigid baseline).
+        wheel: the wheel (`Wheel`).
         soil: the soil (`Soil`).
         load: vertical wheel load W (N), > 0.
+        model: the `Model` (default `Model()`, the flexible wheel); `Model(contact="rigid")`
+            for the rigid rim. For `"wong_reece"` the static state is the rigid rim's (Wong–Reece
+            itself has no separate static balance: its sinkage depends on slip).
         nodes: quadrature node setting (static); the static arc uses `quadrature.segment_nodes(nodes)[2]`.
         check: in an eager call, raise `ValueError` for out-of-range inputs and for
             states the model cannot represent. Under `jit`/`vmap` nothing is raised:
@@ -214,26 +220,23 @@ def static_sinkage(wheel: Wheel, soil: Soil, load: ArrayLike, *, nodes: int = DE
     Returns:
         A `StaticState`. Batched inputs (arrays) are mapped element-wise.
     """
-    eager = check and is_concrete(wheel, soil, load)
+    model = as_model(model)
+    eager = check and is_concrete(wheel, soil, load, model)
     if eager:
-        validate_inputs(wheel, soil, load)
-    state = _static_batched(wheel, soil, load, nodes)
+        validate_inputs(wheel, soil, load, model=model)
+    state = broadcast_map(lambda w, s, l, m: _static_jit(w, s, l, m, nodes), (wheel, soil, load, model))
     if eager:
         st.raise_for_status(state.status, "static_sinkage")
     return state
 
 
-def _static_point(wheel, soil, load, nodes):
-    wheel, soil, load, _, ok = canonicalize(wheel, soil, load)
-    state = solve_static(wheel, soil, load, nodes)
+def _static_point(wheel, soil, load, model, nodes):
+    wheel, soil, load, _, model, ok = canonicalize(wheel, soil, load, model=model)
+    state = solve_static(wheel, soil, load, model, nodes)
     return dataclasses.replace(state, status=state.status | jnp.where(ok, 0, st.INVALID_INPUT).astype(jnp.int32))
 
 
-_static_jit = jax.jit(_static_point, static_argnums=3)
-
-
-def _static_batched(wheel, soil, load, nodes):
-    return broadcast_map(lambda w, s, l: _static_jit(w, s, l, nodes), (wheel, soil, load))
+_static_jit = jax.jit(_static_point, static_argnums=4)
 
 
 def broadcast_map(fn, args):

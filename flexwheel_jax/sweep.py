@@ -1,13 +1,17 @@
 """Labelled traction grids: `sweep` evaluates the model on the Cartesian product of 1-D axes.
 
+The `Model` (``model=fw.Model(contact="wong_reece")``, ...) chooses the equations; its static
+choices cannot be swept (sweep each model separately), its coefficients can.
+
     result = fw.sweep(wheel, soil, 3750.0, slip=np.linspace(0, 0.8, 64),
                       width=np.linspace(0.2, 0.5, 64), diameter=np.linspace(0.8, 1.2, 64))
     result.drawbar_pull            # (64, 64, 64) array, axes in keyword order (slip, width, diameter)
     result.axis_names              # ("slip", "width", "diameter")
     result.axes["width"]           # the width values (m)
 
-Any float field of `Wheel` (diameter, width, lam, k1, k2, lug_height, rebound) or `Soil`
-(n, kc, kphi, c, phi, K, density, gravity), plus `load` (N) and `slip` (-), may be an axis
+Any float field of `Wheel` (diameter, width, lam, k1, k2, lug_height, rebound), `Soil`
+(n, kc, kphi, c, phi, K, density, gravity) or `Model` (a0, a1, lug_effect), plus `load` (N)
+and `slip` (-), may be an axis
 (a 1-D array) or a fixed override (a scalar). Fields not named keep the values in `wheel`,
 `soil` and `load`. SI units throughout, as in `Wheel`/`Soil`.
 
@@ -82,19 +86,22 @@ from jax.sharding import PartitionSpec as P
 from jaxtyping import ArrayLike
 
 from . import status as st
+from .model import MODEL_FIELDS, MODEL_RANGES, Model, as_model
 from .params import (JLU_M1, OPERATING_RANGES, REFERENCE_WHEEL, SOIL_RANGES, WHEEL_RANGES, Soil, Wheel,
-                     canonicalize, validate_inputs)
+                     canonicalize, slip_in_range, validate_inputs)
 from .quadrature import DEFAULT_NODES
 from .static import solve_static
-from .traction import SINKAGE_MODELS, Traction, traction_from_static
+from .traction import Traction, traction_from_static
 
 __all__ = ["Sweep", "sweep", "AXIS_NAMES", "TRACTION_FIELDS", "DEFAULT_CHUNK_SIZE", "ITERATION_BATCH",
            "SingleDeviceWarning"]
 
-WHEEL_FIELDS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(Wheel) if f.name != "rigid")
+WHEEL_FIELDS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(Wheel))
 SOIL_FIELDS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(Soil))
 #: Every name `sweep` accepts as an axis or fixed override.
-AXIS_NAMES: tuple[str, ...] = WHEEL_FIELDS + SOIL_FIELDS + ("load", "slip")
+AXIS_NAMES: tuple[str, ...] = WHEEL_FIELDS + SOIL_FIELDS + MODEL_FIELDS + ("load", "slip")
+#: The static choices of a `Model` (not sweepable).
+_MODEL_CHOICES = ("contact", "sinkage", "bulldozing", "tread")
 #: Points per device per batch, by JAX platform (bounds the working memory; see the module
 #: docstring). On CPU 64-8192 run equally fast (measured, 2 cores); GPUs want wide batches.
 DEFAULT_CHUNK_SIZE = {"cpu": 1024, "default": 65536}
@@ -120,9 +127,8 @@ class Sweep:
             order the axes were given (`axis_names`).
         axes: axis name -> 1-D NumPy array of its values (SI units), in axis order.
         fixed: name -> scalar value of every input that was not swept (wheel and soil
-            fields, load, and slip when it was fixed).
-        sinkage_model: "lyasko" or "equilibrium".
-        rigid: True for the rigid-rim baseline.
+            fields, model coefficients, load, and slip when it was fixed).
+        model: the `Model` (its static choices; coefficients that were fixed are in `fixed`).
         device_count: the number of devices the points were split over.
 
     Every `Traction` field is also an attribute (`result.drawbar_pull`, `result.sinkage`,
@@ -132,8 +138,7 @@ class Sweep:
     traction: Traction
     axes: dict[str, np.ndarray]
     fixed: dict[str, float]
-    sinkage_model: str
-    rigid: bool
+    model: Model
     device_count: int
 
     @property
@@ -160,7 +165,7 @@ class Sweep:
 
     def __repr__(self) -> str:
         grid = " x ".join(f"{name}[{len(values)}]" for name, values in self.axes.items()) or "()"
-        return (f"Sweep({grid}, sinkage_model={self.sinkage_model!r}, rigid={self.rigid}, "
+        return (f"Sweep({grid}, model={self.model.label!r}, "
                 f"valid={int(self.valid.sum())}/{self.valid.size}, devices={self.device_count})")
 
     def columns(self) -> dict[str, np.ndarray]:
@@ -192,8 +197,7 @@ class _Plan:
     geometry_axes: tuple[str, ...]    # swept non-slip names, in the requested order
     geometry_shape: tuple[int, ...]
     slip_count: int                   # length of the slip axis (1 when slip is fixed)
-    rigid: bool
-    sinkage_model: str
+    model: Model                      # static choices, default coefficients (hashable)
     nodes: int
     chunk: int                        # points per traction batch (divides per_device)
     per_device: int                   # points per device (padded)
@@ -217,8 +221,9 @@ def _split(count: int, chunk: int) -> tuple[int, int]:
 
 
 _REFERENCE = ({f: getattr(REFERENCE_WHEEL, f) for f in WHEEL_FIELDS}
-              | {f: getattr(JLU_M1, f) for f in SOIL_FIELDS} | {"load": 4000.0})
-_RANGES = WHEEL_RANGES | SOIL_RANGES | {"load": OPERATING_RANGES["load"]}
+              | {f: getattr(JLU_M1, f) for f in SOIL_FIELDS}
+              | {f: getattr(Model(), f) for f in MODEL_FIELDS} | {"load": 4000.0})
+_RANGES = WHEEL_RANGES | SOIL_RANGES | MODEL_RANGES | {"load": OPERATING_RANGES["load"]}
 
 
 def _in_range(x, rng):
@@ -226,10 +231,6 @@ def _in_range(x, rng):
     above = (x >= lo) if lo_in else (x > lo)
     below = (x <= hi) if hi_in else (x < hi)
     return jnp.isfinite(x) & above & below
-
-
-def _slip_in_range(slip):
-    return _in_range(slip, OPERATING_RANGES["slip"])
 
 
 def _safe_fixed(base: dict) -> dict:
@@ -257,10 +258,11 @@ def _device_block(plan: _Plan, base: dict, geometry_values: tuple, slip_values):
     def static_point(item):
         _, x = item  # the geometry index rides along so the map has something to scan over
         v = {**base, **x}
-        wheel = Wheel(**{f: v[f] for f in WHEEL_FIELDS}, rigid=plan.rigid)
+        wheel = Wheel(**{f: v[f] for f in WHEEL_FIELDS})
         soil = Soil(**{f: v[f] for f in SOIL_FIELDS})
-        wheel, soil, load, _, ok = canonicalize(wheel, soil, v["load"])
-        return wheel, soil, load, solve_static(wheel, soil, load, plan.nodes), ok
+        model = plan.model.replace(**{f: v[f] for f in MODEL_FIELDS})
+        wheel, soil, load, _, model, ok = canonicalize(wheel, soil, v["load"], model=model)
+        return wheel, soil, load, model, solve_static(wheel, soil, load, model, plan.nodes), ok
 
     states = jax.lax.map(static_point, (geometry, inputs), batch_size=plan.static_chunk)
 
@@ -278,14 +280,15 @@ def _device_block(plan: _Plan, base: dict, geometry_values: tuple, slip_values):
 
     def traction_point(x):
         g, s = x
-        wheel, soil, load, static, ok = jax.tree_util.tree_map(lambda a: a[g], states)
+        wheel, soil, load, model, static, ok = jax.tree_util.tree_map(lambda a: a[g], states)
         wheel = wheel.replace(**{f: fixed[f] for f in WHEEL_FIELDS if f in fixed})
         soil = soil.replace(**{f: fixed[f] for f in SOIL_FIELDS if f in fixed})
+        model = model.replace(**{f: fixed[f] for f in MODEL_FIELDS if f in fixed})
         load = fixed.get("load", load)
         slip = slip_values[s]
-        ok = ok & _slip_in_range(slip)
+        ok = ok & slip_in_range(slip, model)
         slip = jnp.where(ok, slip, jnp.asarray(0.2, slip.dtype))
-        result = traction_from_static(static, wheel, soil, load, slip, plan.sinkage_model, plan.nodes)
+        result = traction_from_static(static, wheel, soil, load, slip, model, plan.nodes)
         flag = jnp.where(ok, 0, st.INVALID_INPUT).astype(jnp.int32)
         return dataclasses.replace(result, status=result.status | flag)
 
@@ -327,7 +330,7 @@ def _float_dtype(values) -> np.dtype:
     return np.dtype(jax.dtypes.canonicalize_dtype(np.promote_types(dtype, np.float32)))
 
 
-def _validate(base: dict, swept: dict, rigid: bool) -> None:
+def _validate(base: dict, swept: dict, model: Model) -> None:
     """Range checks with `validate_inputs` semantics over every value of every axis.
 
     The valid ranges are intervals, so each axis is checked at its extremes (min and max;
@@ -344,10 +347,11 @@ def _validate(base: dict, swept: dict, rigid: bool) -> None:
         i = names.index(name)
         return np.array([v.min(), v.max()]).reshape((1,) * i + (2,) + (1,) * (len(names) - i - 1))
 
-    wheel = Wheel(**{f: values(f) for f in WHEEL_FIELDS}, rigid=rigid)
+    wheel = Wheel(**{f: values(f) for f in WHEEL_FIELDS})
     soil = Soil(**{f: values(f) for f in SOIL_FIELDS})
+    model = model.replace(**{f: values(f) for f in MODEL_FIELDS})
     try:
-        validate_inputs(wheel, soil, values("load"), values("slip"))
+        validate_inputs(wheel, soil, values("load"), values("slip"), model)
     except ValueError as err:
         raise ValueError(f"sweep: {err}") from None
 
@@ -361,16 +365,15 @@ class _Prepared:
     fixed: dict[str, float]
 
 
-def _prepare(wheel: Wheel, soil: Soil, load, axes: dict, sinkage_model: str, nodes: int,
+def _prepare(wheel: Wheel, soil: Soil, load, axes: dict, model: Model, nodes: int,
              chunk_size: int | None, check: bool) -> _Prepared:
     """Validate the call eagerly and build the plan and the device inputs."""
-    if sinkage_model not in SINKAGE_MODELS:
-        raise ValueError(f"sinkage_model = {sinkage_model!r} is not one of {SINKAGE_MODELS}")
     if not isinstance(wheel, Wheel) or not isinstance(soil, Soil):
         raise ValueError("sweep(wheel, soil, load, ...): wheel must be a Wheel and soil a Soil")
     unknown = [name for name in axes if name not in AXIS_NAMES]
     if unknown:
-        hint = " (rigid is static: sweep the flexible and rigid wheels separately)" if "rigid" in unknown else ""
+        hint = (" (the Model's choices are static: sweep each model separately, model=fw.Model(...))"
+                if set(unknown) & {"rigid", *_MODEL_CHOICES} else "")
         raise ValueError(f"sweep: {', '.join(map(repr, unknown))} is not a sweepable name{hint}; "
                          f"valid names are {', '.join(AXIS_NAMES)}")
     if load is not None:
@@ -385,7 +388,8 @@ def _prepare(wheel: Wheel, soil: Soil, load, axes: dict, sinkage_model: str, nod
     if "slip" not in axes:
         raise ValueError("sweep: slip is required (a 1-D array of slips for an axis, or a scalar)")
 
-    base_values = {f: getattr(wheel, f) for f in WHEEL_FIELDS} | {f: getattr(soil, f) for f in SOIL_FIELDS}
+    base_values = ({f: getattr(wheel, f) for f in WHEEL_FIELDS} | {f: getattr(soil, f) for f in SOIL_FIELDS}
+                   | {f: getattr(model, f) for f in MODEL_FIELDS})
     swept: dict[str, np.ndarray] = {}
     for name, value in axes.items():
         arr = np.asarray(value)
@@ -404,13 +408,14 @@ def _prepare(wheel: Wheel, soil: Soil, load, axes: dict, sinkage_model: str, nod
             raise ValueError("sweep is an eager driver and cannot be traced; "
                              "use jax.vmap(flexwheel_jax.traction_point) under jit/grad")
         if np.ndim(value) != 0:
-            raise ValueError(f"sweep: the {name} of the given wheel/soil must be a scalar "
+            raise ValueError(f"sweep: the {name} of the given wheel/soil/model must be a scalar "
                              f"(shape {np.shape(value)}); sweep it as an axis instead")
     dtype = _float_dtype(list(base_values.values()) + list(swept.values()))
     base_np = {name: np.asarray(value, dtype) for name, value in base_values.items() if name not in swept}
     swept = {name: np.asarray(value, dtype) for name, value in swept.items()}
+    static_model = Model(**model.choices())
     if check:
-        _validate(base_np, swept, wheel.rigid)
+        _validate(base_np, swept, static_model)
 
     devices = tuple(jax.devices())
     geometry_axes = tuple(name for name in swept if name != "slip")
@@ -426,13 +431,13 @@ def _prepare(wheel: Wheel, soil: Soil, load, axes: dict, sinkage_model: str, nod
         raise ValueError(f"sweep: chunk_size = {chunk_size} must be >= 1")
     iteration = min(chunk, _by_platform(ITERATION_BATCH, platform) or chunk)
     # Equal batches (no remainder batch: one loop body to compile); padding < one per batch.
-    batch = iteration if sinkage_model == "equilibrium" else chunk
+    batch = iteration if model.sinkage == "equilibrium" else chunk
     batch, per_device = _split(-(-point_count // len(devices)), batch)
     geometry_count = math.prod(geometry_shape)
     static_batch, static_count = _split(min(geometry_count, (per_device - 1) // slip_count + 2),
                                         iteration)
     plan = _Plan(geometry_axes=geometry_axes, geometry_shape=geometry_shape, slip_count=slip_count,
-                 rigid=bool(wheel.rigid), sinkage_model=sinkage_model, nodes=int(nodes),
+                 model=static_model, nodes=int(nodes),
                  chunk=batch, per_device=per_device, static_chunk=static_batch,
                  geometries_per_device=static_count)
     mesh = _mesh(devices)
@@ -473,17 +478,17 @@ def single_device_hint(points: int, devices: int, platform: str, cores: int | No
 
 
 def sweep(wheel: Wheel, soil: Soil, load: ArrayLike | None = None, /, *,
-          sinkage_model: str = "lyasko", nodes: int = DEFAULT_NODES,
+          model: Model | None = None, nodes: int = DEFAULT_NODES,
           chunk_size: int | None = None, check: bool = True, **axes: ArrayLike) -> Sweep:
     """Traction on the grid spanned by 1-D axes of Wheel/Soil fields, load and slip.
 
     Args:
-        wheel: the wheel; its fields are the values of every wheel input not swept
-            (`rigid=True` for the rigid-rim baseline; `rigid` itself cannot be swept).
+        wheel: the wheel; its fields are the values of every wheel input not swept.
         soil: the soil; likewise.
         load: vertical wheel load W (N), a scalar. To sweep the load, pass it as a keyword
             (`load=[...]`) at the position its axis should take.
-        sinkage_model: "lyasko" (Eq. 12) or "equilibrium" (F_z = W).
+        model: the `Model` (default `Model()`); its coefficients a0, a1, lug_effect are the
+            values of those inputs when not swept (they may be axes).
         nodes: quadrature nodes on the front arc (rear and static arcs: `quadrature.segment_nodes`).
         chunk_size: points per device per batch (default `DEFAULT_CHUNK_SIZE`: 1024 on CPU,
             65536 on accelerators); bounds the working memory to ~1 MB + 1.4 kB * chunk_size per
@@ -502,14 +507,15 @@ def sweep(wheel: Wheel, soil: Soil, load: ArrayLike | None = None, /, *,
 
     Raises:
         ValueError: an unknown name, a bad axis (not 1-D, empty), a missing load or slip,
-            an unknown sinkage model, or (check=True) an out-of-range value.
+            or (check=True) an out-of-range value.
 
     Warns:
         SingleDeviceWarning: once per process, for a sweep of >= 65,536 points on a single
             CPU device when the machine has more cores (see `single_device_hint`).
     """
     global _warned_single_device
-    prepared = _prepare(wheel, soil, load, axes, sinkage_model, nodes, chunk_size, check)
+    model = as_model(model)
+    prepared = _prepare(wheel, soil, load, axes, model, nodes, chunk_size, check)
     plan, swept = prepared.plan, prepared.swept
     hint = single_device_hint(plan.point_count, prepared.mesh.size, jax.default_backend(), os.cpu_count())
     if hint is not None and not _warned_single_device:
@@ -524,4 +530,4 @@ def sweep(wheel: Wheel, soil: Soil, load: ArrayLike | None = None, /, *,
         return grid[..., 0] if slip_axis is None else np.ascontiguousarray(np.moveaxis(grid, -1, slip_axis))
 
     return Sweep(traction=jax.tree_util.tree_map(to_grid, flat), axes=swept, fixed=prepared.fixed,
-                 sinkage_model=sinkage_model, rigid=plan.rigid, device_count=prepared.mesh.size)
+                 model=plan.model, device_count=prepared.mesh.size)

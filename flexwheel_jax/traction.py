@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -26,6 +26,7 @@ from jaxtyping import Array, ArrayLike
 from . import status as st
 from .contact import ContactRule, contact_rule, contact_sums, flat_shear, front_displacement_at_flat
 from .geometry import edge_from_height
+from .model import Model, as_model, contact_family
 from .params import Soil, Wheel, canonicalize, is_concrete, validate_inputs
 from .quadrature import DEFAULT_NODES
 from .roots import increasing_root
@@ -33,17 +34,16 @@ from .soil_mechanics import friction_terms, passive_factor, safe_power
 from .static import StaticState, broadcast_map, solve_static
 
 __all__ = [
-    "SINKAGE_MODELS",
+    "ContactForces",
     "Traction",
+    "source_contact",
+    "traction_point",
     "traction",
     "traction_from_static",
     "lyasko_sinkage",
     "bulldozing_resistance",
     "tread_thrust",
 ]
-
-SINKAGE_MODELS = ("lyasko", "equilibrium")
-
 
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
@@ -177,18 +177,45 @@ def _contact(static: StaticState, wheel: Wheel, soil: Soil, slip, sinkage, setup
     )
 
 
-def traction_from_static(static: StaticState, wheel: Wheel, soil: Soil, load, slip,
-                         sinkage_model: str = "lyasko", nodes: int = DEFAULT_NODES) -> Traction:
-    """Dynamic traction from a solved static state, on canonical inputs (traceable, no checks).
+class ContactForces(NamedTuple):
+    """What a contact family (`model.contact_family`) returns for one operating point (SI units).
 
-    Scalar inputs only (batch with `jax.vmap`); used by `traction` and by sweeps, which
-    solve the static balance once per geometry and reuse it for every slip.
+    The resistance terms (bulldozing, tread) are added by `traction_from_static`, once for
+    every family.
+
+    Attributes:
+        sinkage: dynamic sinkage z' (m). static_sinkage: z_e (m), for the fracture length of Eq. 30.
+        entry: `geometry.EdgeAngle` of the entry angle theta_1 (angle, cos, sin, below_axle).
+        exit_angle: theta_2 (rad). flat_angle: theta_c (rad). deformation: d (m).
+        surcharge: q, the normal stress under the wheel for the tread's Eq. 32 (Pa).
+        thrust: H (N). compaction: R_c (N). torque: T (N·m). vertical: F_z (N).
+        status: flags of the contact (sinkage solve, soil above the axle, ...).
     """
-    if sinkage_model not in SINKAGE_MODELS:
-        raise ValueError(f"sinkage_model = {sinkage_model!r} is not one of {SINKAGE_MODELS}")
+
+    sinkage: Array
+    static_sinkage: Array
+    entry: Any
+    exit_angle: Array
+    flat_angle: Array
+    deformation: Array
+    surcharge: Array
+    thrust: Array
+    compaction: Array
+    torque: Array
+    vertical: Array
+    status: Array
+
+
+def source_contact(static: StaticState, wheel: Wheel, soil: Soil, load, slip, model: Model,
+                   nodes: int = DEFAULT_NODES) -> ContactForces:
+    """The source's contact AB | BC | CD (flexible, or rigid with theta_c = 0) at one slip.
+
+    The dynamic sinkage z' comes from `model.sinkage`: "lyasko" (Eq. 12) or "equilibrium"
+    (the root of F_z(z') = W on (0, r - d], implicit derivative).
+    """
     setup = _setup(static, wheel, soil, nodes)
     flag = jnp.zeros((), jnp.int32)
-    if sinkage_model == "lyasko":
+    if model.sinkage == "lyasko":
         sinkage = lyasko_sinkage(static.sinkage, slip)
     else:
         def residual(z):
@@ -204,47 +231,74 @@ def traction_from_static(static: StaticState, wheel: Wheel, soil: Soil, load, sl
     forces = _contact(static, wheel, soil, slip, sinkage, setup)
     entry = forces["entry"]
     flag |= jnp.where(entry.below_axle, 0, st.SOIL_ABOVE_AXLE)
-    bulldozing = _bulldozing(wheel.width, entry.cos, entry.sin, sinkage, static.sinkage, soil, setup.terms)
-    tread = _tread(wheel.width, wheel.lug_height, forces["flat_stress"], soil, setup.terms["N_phi"])
+    return ContactForces(
+        sinkage=sinkage, static_sinkage=static.sinkage, entry=entry, exit_angle=forces["exit_angle"],
+        flat_angle=static.flat_angle, deformation=static.deformation, surcharge=forces["flat_stress"],
+        thrust=forces["thrust"], compaction=forces["compaction"], torque=forces["torque"],
+        vertical=forces["vertical"], status=(static.status | flag).astype(jnp.int32))
+
+
+def traction_from_static(static: StaticState, wheel: Wheel, soil: Soil, load, slip,
+                         model: Model | None = None, nodes: int = DEFAULT_NODES) -> Traction:
+    """Dynamic traction from a solved static state, on canonical inputs (traceable, no checks).
+
+    Composes `model`'s contact family (`model.contact_family`) with the resistance terms
+    it selects: DP = H + F_p - R_c - R_b (Eq. 34–35), F_p = 0 unless `model.tread == "source"`
+    and R_b = 0 unless `model.bulldozing == "source"`. Scalar inputs only (batch with
+    `jax.vmap`); used by `traction` and by sweeps, which solve the static balance once per
+    geometry and reuse it for every slip.
+    """
+    model = as_model(model)
+    forces = contact_family(model).dynamic(static, wheel, soil, load, slip, model, nodes)
+    terms = friction_terms(soil.phi)
+    zero = jnp.zeros_like(forces.thrust)
+    entry = forces.entry
+    bulldozing = (_bulldozing(wheel.width, entry.cos, entry.sin, forces.sinkage, forces.static_sinkage, soil, terms)
+                  if model.bulldozing == "source" else zero)
+    tread = (_tread(wheel.width, wheel.lug_height, forces.surcharge, soil, terms["N_phi"])
+             if model.tread == "source" else zero)
     return Traction(
-        sinkage=sinkage,
+        sinkage=forces.sinkage,
         entry_angle=entry.angle,
-        exit_angle=forces["exit_angle"],
-        flat_angle=static.flat_angle,
-        deformation=static.deformation,
-        thrust=forces["thrust"],
+        exit_angle=forces.exit_angle,
+        flat_angle=forces.flat_angle,
+        deformation=forces.deformation,
+        thrust=forces.thrust,
         tread_thrust=tread,
-        compaction_resistance=forces["compaction"],
+        compaction_resistance=forces.compaction,
         bulldozing_resistance=bulldozing,
-        drawbar_pull=forces["thrust"] + tread - forces["compaction"] - bulldozing,
-        torque=forces["torque"],
-        vertical_force=forces["vertical"],
-        status=(static.status | flag).astype(jnp.int32),
+        drawbar_pull=forces.thrust + tread - forces.compaction - bulldozing,
+        torque=forces.torque,
+        vertical_force=forces.vertical,
+        status=forces.status,
     )
 
 
-def traction_point(wheel: Wheel, soil: Soil, load, slip, sinkage_model: str = "lyasko",
+def traction_point(wheel: Wheel, soil: Soil, load, slip, model: Model | None = None,
                    nodes: int = DEFAULT_NODES) -> Traction:
     """Scalar traction with canonicalisation and the input-range flag (traceable, no raising)."""
-    wheel, soil, load, slip, ok = canonicalize(wheel, soil, load, slip)
-    static = solve_static(wheel, soil, load, nodes)
-    result = traction_from_static(static, wheel, soil, load, slip, sinkage_model, nodes)
+    wheel, soil, load, slip, model, ok = canonicalize(wheel, soil, load, slip, as_model(model))
+    static = solve_static(wheel, soil, load, model, nodes)
+    result = traction_from_static(static, wheel, soil, load, slip, model, nodes)
     return dataclasses.replace(result, status=result.status | jnp.where(ok, 0, st.INVALID_INPUT).astype(jnp.int32))
 
 
-_traction_jit = jax.jit(traction_point, static_argnums=(4, 5))
+_traction_jit = jax.jit(traction_point, static_argnums=5)
 
 
 def traction(wheel: Wheel, soil: Soil, load: ArrayLike, slip: ArrayLike, *,
-             sinkage_model: str = "lyasko", nodes: int = DEFAULT_NODES, check: bool = True) -> Traction:
-    """Traction performance of a wheel on soil at a load and slip (Eq. 1–36).
+             model: Model | None = None, nodes: int = DEFAULT_NODES, check: bool = True) -> Traction:
+    """Traction performance of a wheel on soil at a load and slip.
 
     Args:
-        wheel: the wheel (`Wheel`; `rigid=True` for the rigid-rim baseline).
+        wheel: the wheel (`Wheel`).
         soil: the soil (`Soil`).
         load: vertical wheel load W (N), > 0.
         slip: slip ratio i = 1 - v/(omega r) (-), in [0, 1).
-        sinkage_model: "lyasko" (Eq. 12, the source's) or "equilibrium" (F_z = W).
+        model: which equations (`Model`; default `Model()`: the source's flexible wheel with
+            Lyasko sinkage, bulldozing and tread thrust, Eq. 1–36). `Model(contact="rigid")`
+            is the rigid-rim baseline, `Model(contact="wong_reece")` the classical Wong–Reece
+            wheel. Its coefficients (a0, a1, lug_effect) may be arrays: they broadcast.
         nodes: quadrature nodes on the front arc (static; rear and static arcs use
             `quadrature.segment_nodes`; the default 24 gives ~1e-11 of the load, docs/performance.md).
         check: in an eager call, raise `ValueError` for out-of-range inputs and for states
@@ -254,13 +308,12 @@ def traction(wheel: Wheel, soil: Soil, load: ArrayLike, slip: ArrayLike, *,
     Returns:
         A `Traction`. Array inputs broadcast against each other and are mapped element-wise.
     """
-    if sinkage_model not in SINKAGE_MODELS:
-        raise ValueError(f"sinkage_model = {sinkage_model!r} is not one of {SINKAGE_MODELS}")
-    eager = check and is_concrete(wheel, soil, load, slip)
+    model = as_model(model)
+    eager = check and is_concrete(wheel, soil, load, slip, model)
     if eager:
-        validate_inputs(wheel, soil, load, slip)
-    result = broadcast_map(lambda w, s, l, i: _traction_jit(w, s, l, i, sinkage_model, nodes),
-                           (wheel, soil, load, slip))
+        validate_inputs(wheel, soil, load, slip, model)
+    result = broadcast_map(lambda w, s, l, i, m: _traction_jit(w, s, l, i, m, nodes),
+                           (wheel, soil, load, slip, model))
     if eager:
-        st.raise_for_status(result.status, f"traction ({sinkage_model})")
+        st.raise_for_status(result.status, f"traction ({model.label})")
     return result

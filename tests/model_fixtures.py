@@ -11,47 +11,63 @@ import flexwheel_jax as fw
 
 WHEEL_FIELDS = ("diameter", "width", "lam", "k1", "k2", "lug_height", "rebound")
 SOIL_FIELDS = ("n", "kc", "kphi", "c", "phi", "K", "density", "gravity")
+MODEL_FIELDS = ("a0", "a1", "lug_effect")
 OUTPUTS = ("drawbar_pull", "torque", "sinkage")
+
+#: The model families the transformation tests run on, by test id.
+MODELS = {
+    "flexible-lyasko": fw.Model(),
+    "flexible-equilibrium": fw.Model(sinkage="equilibrium"),
+    "rigid-lyasko": fw.Model(contact="rigid"),
+    "rigid-equilibrium": fw.Model(contact="rigid", sinkage="equilibrium"),
+    "wong_reece": fw.Model(contact="wong_reece"),
+    "wong_reece-lugs": fw.Model(contact="wong_reece", tread="lugs", bulldozing="source"),
+}
+#: The source's four (contact x sinkage) combinations.
+SOURCE_MODELS = ("flexible-lyasko", "flexible-equilibrium", "rigid-lyasko", "rigid-equilibrium")
 
 
 def reference_parameters(load=4000.0, slip=0.2):
-    """Every differentiable input of `traction` as a flat dict of float64 scalars."""
+    """Every differentiable input of `traction` as a flat dict of float64 scalars (model coefficients included)."""
     params = {f: jnp.asarray(float(getattr(fw.REFERENCE_WHEEL, f))) for f in WHEEL_FIELDS}
     params.update({f: jnp.asarray(float(getattr(fw.JLU_M1, f))) for f in SOIL_FIELDS})
+    params.update({f: jnp.asarray(float(getattr(fw.Model(), f))) for f in MODEL_FIELDS})
     params.update(load=jnp.asarray(load), slip=jnp.asarray(slip))
     return params
 
 
-def split(params, rigid=False):
-    wheel = fw.Wheel(**{f: params[f] for f in WHEEL_FIELDS}, rigid=rigid)
+def split(params, model: fw.Model = fw.Model()):
+    """(wheel, soil, load, slip, model) of a parameter dict; `model` gives the static choices."""
+    wheel = fw.Wheel(**{f: params[f] for f in WHEEL_FIELDS})
     soil = fw.Soil(**{f: params[f] for f in SOIL_FIELDS})
-    return wheel, soil, params["load"], params["slip"]
+    model = model.replace(**{f: params[f] for f in MODEL_FIELDS if f in params})
+    return wheel, soil, params["load"], params["slip"], model
 
 
 @functools.lru_cache(maxsize=None)
-def outputs_fn(rigid: bool, sinkage_model: str):
-    """Jitted map params -> [drawbar_pull, torque, sinkage]."""
+def outputs_fn(model: fw.Model):
+    """Jitted map params -> [drawbar_pull, torque, sinkage] under `model`'s static choices."""
 
     def fn(params):
-        result = fw.traction_point(*split(params, rigid), sinkage_model=sinkage_model)
+        result = fw.traction_point(*split(params, model))
         return jnp.stack([getattr(result, name) for name in OUTPUTS])
 
     return jax.jit(fn)
 
 
 @functools.lru_cache(maxsize=None)
-def jacobian_fn(rigid: bool, sinkage_model: str):
+def jacobian_fn(model: fw.Model):
     """Jitted reverse-mode Jacobian of `outputs_fn` (compiled once per process)."""
-    return jax.jit(jax.jacrev(outputs_fn(rigid, sinkage_model)))
+    return jax.jit(jax.jacrev(outputs_fn(model)))
 
 
 @functools.lru_cache(maxsize=None)
-def batched_outputs_fn(rigid: bool, sinkage_model: str):
-    """Jitted vmap of `outputs_fn` and of its Jacobian over a batch of parameter dicts."""
-    fn = outputs_fn(rigid, sinkage_model)
+def batched_outputs_fn(model: fw.Model):
+    """Jitted vmap of `outputs_fn`, of its Jacobian and of the status over a batch of parameter dicts."""
+    fn = outputs_fn(model)
 
     def both(params):
-        status = fw.traction_point(*split(params, rigid), sinkage_model=sinkage_model).status
+        status = fw.traction_point(*split(params, model)).status
         return fn(params), jax.jacrev(fn)(params), status
 
     return jax.jit(jax.vmap(both))

@@ -119,7 +119,8 @@ def test_per_row_loads_and_a_single_quantity(clean):
     ({"slip": [0.1, 0.2, 0.3], "torque": [1.0, 2.0, 3.0]}, ("lam",), {"bounds": {"phi": (0, 1)}}, "not fitted"),
     ({"slip": [0.1, 0.2, 1.3], "torque": [1.0, 2.0, 3.0]}, ("lam",), {}, "slip = 1.3"),
     ({"slip": [0.1, 0.2, 0.3], "torque": [1.0, 2.0, 3.0]}, (), {}, "params is empty"),
-    ({"slip": [0.1, 0.2, 0.3], "torque": [1.0, 2.0, 3.0]}, ("lam",), {"sinkage_model": "wong"}, "sinkage_model"),
+    ({"slip": [0.1, 0.2, 0.3], "torque": [1.0, 2.0, 3.0]}, ("a0",),
+     {"model": fw.Model(contact="wong_reece", a0=0.95, a1=0.2)}, "a0 \\+ Model.a1 \\* slip = 1.01"),
 ])
 def test_clear_errors(data, params, kwargs, message):
     with pytest.raises(ValueError, match=message):

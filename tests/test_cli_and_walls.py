@@ -18,7 +18,7 @@ def run(*args, check=True):
 
 
 def test_predict_json_matches_library():
-    out = run("-m", "flexwheel_jax.cli", "predict", "--slip", "0.2", "--model", "lyasko", "--flexible", "--json")
+    out = run("-m", "flexwheel_jax.cli", "predict", "--slip", "0.2", "--model", "flexible", "--sinkage", "lyasko", "--json")
     payload = json.loads(out.stdout)
     (entry,) = payload["results"]
     import flexwheel_jax as fw
@@ -29,9 +29,13 @@ def test_predict_json_matches_library():
 
 
 def test_predict_table_and_bad_input_message():
-    out = run("-m", "flexwheel_jax.cli", "predict", "--slip", "0", "0.4", "--gravity", "1.62", "--model",
-              "equilibrium", "--rigid", "--float32")
+    out = run("-m", "flexwheel_jax.cli", "predict", "--slip", "0", "0.4", "--gravity", "1.62", "--sinkage",
+              "equilibrium", "--model", "rigid", "--model", "wong_reece+lugs", "--float32")
     assert "rigid wheel, equilibrium sinkage" in out.stdout and "DP [N]" in out.stdout
+    assert "wong_reece + lugs (Wong–Reece)" in out.stdout and "flexible wheel" not in out.stdout
+    clash = run("-m", "flexwheel_jax.cli", "predict", "--model", "flexible", "--tread", "none", "--a0", "1.5",
+                check=False)
+    assert clash.returncode == 2 and "Model.a0 = 1.5" in clash.stderr and "Traceback" not in clash.stderr
     bad = run("-m", "flexwheel_jax.cli", "predict", "--width", "-0.2", check=False)
     assert bad.returncode == 2
     assert "Wheel.width = -0.2" in bad.stderr and "Traceback" not in bad.stderr

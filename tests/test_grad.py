@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from helpers import central_difference
-from model_fixtures import OUTPUTS, jacobian_fn, outputs_fn, reference_parameters
+from model_fixtures import MODELS, OUTPUTS, jacobian_fn, outputs_fn, reference_parameters
 
 RTOL = 1e-6
 
@@ -34,25 +34,27 @@ def check_against_differences(jacobian, params, fn, names=None):
 
         for out_index, out_name in enumerate(OUTPUTS):
             fd = central_difference(lambda v: along(v)[out_index], x0, rel_step=1e-4,
-                                    abs_step=1e-6 if name in ("slip", "lug_height", "rebound", "c") else 1e-9)
+                                    abs_step=1e-6 if name in ("slip", "lug_height", "rebound", "c", "a1") else 1e-9)
             ad = float(jacobian[name][out_index])
             # relative 1e-6, with an absolute floor at 1e-9 of the output's scale per unit relative change
             floor = 1e-9 * scales[out_index] / max(abs(x0), 1e-3)
             assert abs(ad - fd) <= RTOL * abs(fd) + floor, (name, out_name, ad, fd)
 
 
-@pytest.mark.parametrize("rigid", [False, True], ids=["flexible", "rigid"])
-@pytest.mark.parametrize("sinkage_model", ["lyasko", "equilibrium"])
-def test_jacrev_matches_finite_differences_for_every_input(sinkage_model, rigid):
+@pytest.mark.parametrize("name", list(MODELS))
+def test_jacrev_matches_finite_differences_for_every_input(name):
+    """Every wheel, soil and model input (a0, a1, lug_effect included), load and slip."""
     params = reference_parameters(load=4000.0, slip=0.3)
-    fn = outputs_fn(rigid, sinkage_model)
-    jacobian = jacobian_fn(rigid, sinkage_model)(params)
+    if name.startswith("wong_reece"):
+        params["lug_height"] = params["lug_height"] * 4.0        # a grouser the lug model sees
+    fn = outputs_fn(MODELS[name])
+    jacobian = jacobian_fn(MODELS[name])(params)
     check_against_differences(jacobian, params, fn)
 
 
 def test_grad_of_drawbar_pull_with_respect_to_design_variables_under_jit():
     params = reference_parameters(load=2700.0, slip=0.2)
-    fn = outputs_fn(False, "lyasko")
+    fn = outputs_fn(MODELS["flexible-lyasko"])
 
     @jax.jit
     def drawbar(design):
@@ -67,7 +69,7 @@ def test_grad_of_drawbar_pull_with_respect_to_design_variables_under_jit():
 
 def test_grad_under_vmap_matches_pointwise():
     params = reference_parameters()
-    fn = outputs_fn(False, "equilibrium")
+    fn = outputs_fn(MODELS["flexible-equilibrium"])
     widths = jnp.linspace(0.15, 0.6, 5)
 
     def drawbar(width):

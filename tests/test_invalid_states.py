@@ -25,7 +25,7 @@ def test_dynamic_sinkage_above_axle_is_explained():
 
 def test_no_equilibrium_for_equilibrium_model_is_explained():
     with pytest.raises(ValueError, match="axle|equilibrium"):
-        fw.traction(SMALL, SOFT, 20000.0, 0.5, sinkage_model="equilibrium")
+        fw.traction(SMALL, SOFT, 20000.0, 0.5, model=fw.Model(sinkage="equilibrium"))
 
 
 def test_wheel_that_cannot_carry_the_load_even_flattened():

@@ -6,13 +6,14 @@ import numpy as np
 import pytest
 
 import flexwheel_jax as fw
-from model_fixtures import outputs_fn, reference_parameters, split
+from model_fixtures import MODELS, outputs_fn, reference_parameters, split
 
 
 def test_jit_equals_eager():
     params = reference_parameters()
-    eager = fw.traction(*split(params), sinkage_model="lyasko")
-    jitted = outputs_fn(False, "lyasko")(params)
+    wheel, soil, load, slip, model = split(params)
+    eager = fw.traction(wheel, soil, load, slip, model=model)
+    jitted = outputs_fn(MODELS["flexible-lyasko"])(params)
     np.testing.assert_allclose(np.asarray(jitted),
                                [eager.drawbar_pull, eager.torque, eager.sinkage], rtol=1e-14)
 

@@ -4,14 +4,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from model_fixtures import jacobian_fn, outputs_fn, reference_parameters
+from model_fixtures import MODELS, jacobian_fn, outputs_fn, reference_parameters
 
 
 def test_jacfwd_equals_jacrev_flexible_lyasko():
     params = reference_parameters(load=3000.0, slip=0.25)
-    fn = outputs_fn(False, "lyasko")
+    fn = outputs_fn(MODELS["flexible-lyasko"])
     forward = jax.jit(jax.jacfwd(fn))(params)
-    reverse = jacobian_fn(False, "lyasko")(params)
+    reverse = jacobian_fn(MODELS["flexible-lyasko"])(params)
     for name in params:
         np.testing.assert_allclose(np.asarray(forward[name]), np.asarray(reverse[name]), rtol=1e-10,
                                    atol=1e-12 * np.max(np.abs(np.asarray(reverse[name]))), err_msg=name)
@@ -19,7 +19,7 @@ def test_jacfwd_equals_jacrev_flexible_lyasko():
 
 def test_jvp_under_vmap_equilibrium():
     params = reference_parameters()
-    fn = outputs_fn(False, "equilibrium")
+    fn = outputs_fn(MODELS["flexible-equilibrium"])
     slips = jnp.linspace(0.05, 0.9, 4)
 
     def directional(slip):
@@ -29,7 +29,7 @@ def test_jvp_under_vmap_equilibrium():
         return jax.jvp(fn, (point,), (tangent,))[1]
 
     batched = jax.jit(jax.vmap(directional))(slips)
-    reverse = jacobian_fn(False, "equilibrium")
+    reverse = jacobian_fn(MODELS["flexible-equilibrium"])
     for index, slip in enumerate(slips):
         expected = reverse({**params, "slip": slip})["diameter"]
         np.testing.assert_allclose(np.asarray(batched[index]), np.asarray(expected), rtol=1e-10)

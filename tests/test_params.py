@@ -21,12 +21,10 @@ def test_jlu_m1_preset_matches_table_2():
     assert soil.replace(gravity=1.62).unit_weight == pytest.approx(1870.0 * 1.62)
 
 
-def test_wheel_is_a_pytree_with_static_rigid_flag():
+def test_wheel_is_a_pytree_of_floats():
     wheel = fw.Wheel(diameter=1.0, width=0.3)
     leaves, treedef = jax.tree_util.tree_flatten(wheel)
-    assert len(leaves) == 7  # every float field is a leaf; `rigid` is metadata
-    rigid = wheel.replace(rigid=True)
-    assert jax.tree_util.tree_structure(rigid) != treedef
+    assert len(leaves) == 7  # every float field is a leaf
     assert wheel.equivalent_width == pytest.approx(0.225)
     assert wheel.radius == pytest.approx(0.5)
 
@@ -88,8 +86,10 @@ def test_bad_value_inside_an_array_is_reported():
 
 
 def test_unknown_sinkage_model():
-    with pytest.raises(ValueError, match="sinkage_model = 'reece'"):
-        fw.traction(fw.REFERENCE_WHEEL, fw.JLU_M1, 4000.0, 0.2, sinkage_model="reece")
+    with pytest.raises(ValueError, match="Model.sinkage = 'reece' is not one of lyasko, equilibrium"):
+        fw.traction(fw.REFERENCE_WHEEL, fw.JLU_M1, 4000.0, 0.2, model=fw.Model(sinkage="reece"))
+    with pytest.raises(TypeError, match="model must be a flexwheel_jax.Model"):
+        fw.traction(fw.REFERENCE_WHEEL, fw.JLU_M1, 4000.0, 0.2, model="wong_reece")
 
 
 def test_negative_bekker_modulus_is_explained():

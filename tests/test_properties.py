@@ -16,7 +16,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as hs
 
 import flexwheel_jax as fw
-from model_fixtures import SOIL_FIELDS, WHEEL_FIELDS, batched_outputs_fn, jacobian_fn, outputs_fn, split
+from model_fixtures import MODELS, SOIL_FIELDS, WHEEL_FIELDS, batched_outputs_fn, jacobian_fn, outputs_fn, split
 
 
 def box_sample(rng, count):
@@ -43,11 +43,20 @@ def box_sample(rng, count):
     return {k: jnp.asarray(v) for k, v in params.items()}
 
 
-@pytest.mark.parametrize("rigid", [False, True], ids=["flexible", "rigid"])
-@pytest.mark.parametrize("sinkage_model", ["lyasko", "equilibrium"])
-def test_box_converges_and_is_finite(sinkage_model, rigid):
-    params = box_sample(np.random.default_rng(3 + rigid), 256)
-    values, jacobian, status = batched_outputs_fn(rigid, sinkage_model)(params)
+def wong_reece_box(params, rng):
+    """The box plus the Wong–Reece coefficients and grousers: a0 0.2–0.6, a1 0–0.4, h 0–20 mm, lug_effect 0–1."""
+    count = params["slip"].shape[0]
+    extra = dict(a0=rng.uniform(0.2, 0.6, count), a1=rng.uniform(0.0, 0.4, count),
+                 lug_height=rng.uniform(0.0, 0.02, count), lug_effect=rng.uniform(0.0, 1.0, count))
+    return {**params, **{k: jnp.asarray(v) for k, v in extra.items()}}
+
+
+@pytest.mark.parametrize("name", list(MODELS))
+def test_box_converges_and_is_finite(name):
+    params = box_sample(np.random.default_rng(3 + list(MODELS).index(name) // 2), 256)
+    if name.startswith("wong_reece"):
+        params = wong_reece_box(params, np.random.default_rng(17))
+    values, jacobian, status = batched_outputs_fn(MODELS[name])(params)
     status = np.asarray(status)
     assert not np.any(status & fw.status.NOT_CONVERGED), "iteration failed to converge"
     assert not np.any(status & fw.status.INVALID_INPUT)
@@ -59,7 +68,7 @@ def test_box_converges_and_is_finite(sinkage_model, rigid):
 
 def test_masked_gradient_of_a_batch_with_invalid_lanes_is_finite():
     params = box_sample(np.random.default_rng(9), 64)
-    fn = outputs_fn(False, "lyasko")
+    fn = outputs_fn(MODELS["flexible-lyasko"])
 
     def total(p):
         values = jax.vmap(fn)(p)
@@ -83,22 +92,23 @@ def test_hypothesis_point_is_valid_or_explained(diameter, width, lam, load, slip
     params.update(diameter=jnp.asarray(diameter), width=jnp.asarray(width), lam=jnp.asarray(lam),
                   n=jnp.asarray(n), phi=jnp.asarray(math.radians(phi_deg)),
                   load=jnp.asarray(load), slip=jnp.asarray(slip))
-    wheel, soil, load_, slip_ = split(params, rigid)
+    model = MODELS["rigid-lyasko" if rigid else "flexible-lyasko"]
+    wheel, soil, load_, slip_, model = split(params, model)
     try:
-        result = fw.traction(wheel, soil, load_, slip_)
+        result = fw.traction(wheel, soil, load_, slip_, model=model)
     except ValueError as error:
         message = str(error)
         assert "axle" in message or "equilibrium" in message, message
         return
     assert bool(result.valid)
-    jac = jacobian_fn(rigid, "lyasko")(params)
+    jac = jacobian_fn(model)(params)
     assert all(np.all(np.isfinite(np.asarray(g))) for g in jac.values())
 
 
 def test_float32_runs_in_the_box_and_stays_finite():
     params64 = box_sample(np.random.default_rng(21), 256)
     params32 = {k: v.astype(jnp.float32) for k, v in params64.items()}
-    values32, jacobian32, status32 = batched_outputs_fn(False, "lyasko")(params32)
+    values32, jacobian32, status32 = batched_outputs_fn(MODELS["flexible-lyasko"])(params32)
     assert values32.dtype == jnp.float32
     assert np.all(np.isfinite(np.asarray(values32)))
     for name, grad in jacobian32.items():
@@ -106,11 +116,14 @@ def test_float32_runs_in_the_box_and_stays_finite():
     assert not np.any(np.asarray(status32) & fw.status.NOT_CONVERGED)
 
 
-def test_float32_accuracy_matches_documented_bound():
+@pytest.mark.parametrize("name", ["flexible-lyasko", "wong_reece"])
+def test_float32_accuracy_matches_documented_bound(name):
     """docs/model.md: in float32, forces within 1e-4 of the load, sinkage within 1e-3 relative."""
     params64 = box_sample(np.random.default_rng(21), 256)
+    if name.startswith("wong_reece"):
+        params64 = wong_reece_box(params64, np.random.default_rng(23))
     params32 = {k: v.astype(jnp.float32) for k, v in params64.items()}
-    fn = batched_outputs_fn(False, "lyasko")
+    fn = batched_outputs_fn(MODELS[name])
     values64, _, status64 = fn(params64)
     values32, _, status32 = fn(params32)
     valid = (np.asarray(status64) == 0) & (np.asarray(status32) == 0)

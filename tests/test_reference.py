@@ -38,8 +38,8 @@ def random_cases(count, seed):
     return cases
 
 
-def batched(cases, rigid):
-    wheel = fw.Wheel(**{k: jnp.asarray([c[0][k] for c in cases]) for k in cases[0][0] if k != "rigid"}, rigid=rigid)
+def batched(cases):
+    wheel = fw.Wheel(**{k: jnp.asarray([c[0][k] for c in cases]) for k in cases[0][0] if k != "rigid"})
     soil = fw.Soil(**{k: jnp.asarray([c[1][k] for c in cases]) for k in cases[0][1]})
     load = jnp.asarray([c[2] for c in cases])
     slip = jnp.asarray([c[3] for c in cases])
@@ -69,7 +69,8 @@ def test_traction_matches_adaptive_reference(sinkage_model, rigid):
                                           (0.4, 0.1, 9.81, 100.0, 0.5)]]
     for case in cases:
         case[0]["rigid"] = rigid
-    result = fw.traction(*batched(cases, rigid), sinkage_model=sinkage_model, check=False)
+    model = fw.Model(contact="rigid" if rigid else "flexible", sinkage=sinkage_model)
+    result = fw.traction(*batched(cases), model=model, check=False)
     valid = 0
     worst = {}
     for index, (wheel, soil, load, slip) in enumerate(cases):
@@ -90,7 +91,8 @@ def test_traction_matches_adaptive_reference(sinkage_model, rigid):
 @pytest.mark.parametrize("rigid", [False, True], ids=["flexible", "rigid"])
 def test_static_state_matches_reference(rigid):
     cases = random_cases(30, seed=5 + rigid)
-    result = fw.static_sinkage(*batched(cases, rigid)[:3], check=False)
+    result = fw.static_sinkage(*batched(cases)[:3], model=fw.Model(contact="rigid" if rigid else "flexible"),
+                               check=False)
     valid = 0
     for index, (wheel, soil, load, _) in enumerate(cases):
         wheel["rigid"] = rigid
@@ -109,6 +111,42 @@ def test_static_state_matches_reference(rigid):
             err = abs(value - ref) / abs(ref) if ref != 0 else abs(value)
             assert err < TOLERANCE, (index, name, value, ref)
     assert valid >= 10
+
+
+def wong_reece_cases(count, seed):
+    """The design box with grousers (h 0–20 mm) and Wong–Reece coefficients (a0 0.2–0.6, a1 0–0.4)."""
+    rng = np.random.default_rng(seed)
+    cases = []
+    for wheel, soil, load, slip in random_cases(count, seed):
+        model = dict(a0=rng.uniform(0.2, 0.6), a1=rng.uniform(0.0, 0.4), lug_effect=rng.uniform(0.0, 1.0))
+        wheel["lug_height"] = rng.uniform(0.0, 0.02)
+        cases.append((wheel, soil, load, slip, model))
+    return cases
+
+
+@pytest.mark.parametrize("lugs", [False, True], ids=["smooth", "lugs"])
+def test_wong_reece_matches_adaptive_reference(lugs):
+    cases = wong_reece_cases(48, seed=31 + lugs)
+    model = fw.Model(contact="wong_reece", tread="lugs" if lugs else "none",
+                     bulldozing="source" if lugs else "none")
+    wheel, soil, load, slip = batched([c[:4] for c in cases])
+    coefficients = {k: jnp.asarray([c[4][k] for c in cases]) for k in ("a0", "a1", "lug_effect")}
+    result = fw.traction(wheel, soil, load, slip, model=model.replace(**coefficients), check=False)
+    valid = 0
+    for index, (w, s, w_load, w_slip, m) in enumerate(cases):
+        try:
+            reference = scipy_model.wong_reece(w, s, w_load, w_slip, a0=m["a0"], a1=m["a1"],
+                                               bulldozing=lugs, tread=False,
+                                               lug_effect=m["lug_effect"] if lugs else 0.0)
+        except ValueError:
+            assert int(result.status[index]) != 0, f"case {index}: reference rejects it, model calls it valid"
+            continue
+        assert int(result.status[index]) == 0, (index, fw.status.describe(int(result.status[index])))
+        valid += 1
+        values = {name: float(getattr(result, name)[index]) for name in FORCES + SELF_RELATIVE + ("torque",)}
+        for name, err in errors(values, reference, w_load, 0.5 * w["diameter"]).items():
+            assert err < TOLERANCE, (index, name, values[name], reference[name], err)
+    assert valid >= 20, f"only {valid} valid cases"
 
 
 def test_reference_wheel_values():

@@ -46,8 +46,8 @@ def reference():
 def test_parameter_vector_covers_every_float_input(reference):
     assert sens.PARAMETERS == (
         "diameter", "width", "lam", "k1", "k2", "lug_height", "rebound",
-        "n", "kc", "kphi", "c", "phi", "K", "density", "gravity", "load", "slip")
-    assert reference.elasticity.shape == (3, 17)
+        "n", "kc", "kphi", "c", "phi", "K", "density", "gravity", "a0", "a1", "lug_effect", "load", "slip")
+    assert reference.elasticity.shape == (3, 20)
     assert reference.quantities == ("drawbar_pull", "sinkage", "torque")
     assert int(reference.status) == 0
     for j, name in enumerate(sens.PARAMETERS):
@@ -78,7 +78,7 @@ def test_elasticities_match_finite_differences(reference, name):
 def test_batched_over_slip_equals_pointwise():
     slips = np.array([0.05, 0.2, 0.45, 0.7])
     batch = sens.elasticities(WHEEL, SOIL, LOAD, jnp.asarray(slips))
-    assert batch.elasticity.shape == (4, 3, 17)
+    assert batch.elasticity.shape == (4, 3, 20)
     assert np.all(np.asarray(batch.status) == 0)
     for i, slip in enumerate(slips):
         point = sens.elasticities(WHEEL, SOIL, LOAD, float(slip))
@@ -108,5 +108,5 @@ def test_get_rejects_unknown_names(reference):
         reference.get("drawbar_pull", "width", "hessian")
     table = reference.table()
     assert set(table) == set(sens.QUANTITIES) and set(table["torque"]) == set(sens.PARAMETERS)
-    with pytest.raises(ValueError, match="sinkage_model"):
-        sens.elasticities(WHEEL, SOIL, LOAD, SLIP, sinkage_model="bekker")
+    with pytest.raises(ValueError, match="Model.sinkage"):
+        sens.elasticities(WHEEL, SOIL, LOAD, SLIP, model=fw.Model(sinkage="bekker"))

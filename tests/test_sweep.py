@@ -103,11 +103,12 @@ def test_chunking_gives_the_same_result(grid_result, reordered_chunked):
 
 def test_soil_and_load_axes_equilibrium_model():
     loads, phis = np.array([3000.0, 4500.0]), np.radians([30.0, 36.0])
-    result = sweep(fw.REFERENCE_WHEEL, fw.JLU_M1, load=loads, phi=phis, slip=0.3, sinkage_model="equilibrium")
+    model = fw.Model(sinkage="equilibrium")
+    result = sweep(fw.REFERENCE_WHEEL, fw.JLU_M1, load=loads, phi=phis, slip=0.3, model=model)
     assert result.axis_names == ("load", "phi") and result.shape == (2, 2)
     assert result.fixed["slip"] == pytest.approx(0.3)
     load, phi = np.meshgrid(loads, phis, indexing="ij")
-    reference = fw.traction(fw.REFERENCE_WHEEL, fw.JLU_M1.replace(phi=phi), load, 0.3, sinkage_model="equilibrium")
+    reference = fw.traction(fw.REFERENCE_WHEEL, fw.JLU_M1.replace(phi=phi), load, 0.3, model=model)
     assert_traction_close(result, reference, loads.max())
     np.testing.assert_allclose(result.vertical_force, load, rtol=1e-9)  # the model's defining balance
     columns = result.columns()
@@ -139,7 +140,8 @@ def test_invalid_points_are_flagged_not_raised(grid_result):
 
 @pytest.mark.parametrize("kwargs, message", [
     (dict(slip=[0.1], widht=[0.3]), "'widht' is not a sweepable name"),
-    (dict(slip=[0.1], rigid=[0.0]), "rigid is static"),
+    (dict(slip=[0.1], rigid=[0.0]), "choices are static"),
+    (dict(slip=[0.1], contact=["rigid"]), "choices are static"),
     (dict(width=[0.3]), "slip is required"),
     (dict(slip=[[0.1, 0.2]]), "must be 1-D"),
     (dict(slip=[]), "is empty"),
@@ -149,7 +151,7 @@ def test_invalid_points_are_flagged_not_raised(grid_result):
     (dict(slip=[0.1], diameter=[1.0, np.nan]), "Wheel.diameter = nan"),
     (dict(slip=[0.1], kc=[-1e6, 0.0]), "Bekker modulus"),
     (dict(slip=[0.1], load=[4000.0]), "both positionally and as a keyword"),
-    (dict(slip=[0.1], sinkage_model="bekker"), "sinkage_model"),
+    (dict(slip=[0.1], a0=[0.2, 1.0]), "Model.a0 = 1 is outside the valid range"),
     (dict(slip=[0.1], chunk_size=0), "chunk_size = 0 must be >= 1"),
 ])
 def test_bad_calls_raise_value_error(kwargs, message):
@@ -159,9 +161,9 @@ def test_bad_calls_raise_value_error(kwargs, message):
 
 def test_axis_names_cover_every_field():
     assert fw.sweep is sweep and fw.Sweep is Sweep  # the public names
-    wheel_fields = {f.name for f in dataclasses.fields(fw.Wheel)} - {"rigid"}
+    wheel_fields = {f.name for f in dataclasses.fields(fw.Wheel)}
     soil_fields = {f.name for f in dataclasses.fields(fw.Soil)}
-    assert set(AXIS_NAMES) == wheel_fields | soil_fields | {"load", "slip"}
+    assert set(AXIS_NAMES) == wheel_fields | soil_fields | {"a0", "a1", "lug_effect", "load", "slip"}
     with pytest.raises(ValueError, match="positional load must be a scalar"):
         sweep(fw.REFERENCE_WHEEL, fw.JLU_M1, np.array([1.0, 2.0]), slip=[0.1])
 

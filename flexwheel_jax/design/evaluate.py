@@ -30,6 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from ..model import Model
 from ..params import Soil, Wheel
 from ..quadrature import DEFAULT_NODES
 from ..traction import traction_point
@@ -54,6 +55,7 @@ class DesignData:
         objective_weights: one-hot over `OBJECTIVES`.
         objective_scale: S (objective units), the objective's magnitude; f = -objective / S.
         mass: the `MassModel` when the problem uses one (else None; the function is static).
+        model: the `fw.Model` (static choices in the tree structure, coefficients traced).
     """
 
     lower: Float[Array, "3"]
@@ -67,6 +69,7 @@ class DesignData:
     objective_weights: Float[Array, "3"]
     objective_scale: Float[Array, ""]
     mass: Optional[MassModel]
+    model: Model
 
     def replace(self, **changes) -> "DesignData":
         return dataclasses.replace(self, **changes)
@@ -74,9 +77,11 @@ class DesignData:
 
 @dataclasses.dataclass(frozen=True)
 class ModelConfig:
-    """Static (compile-time) part of a problem: sinkage model, quadrature nodes, custom mass function."""
+    """Static (compile-time) part of a problem: quadrature nodes, custom mass function.
 
-    sinkage_model: str = "lyasko"
+    (The `Model`'s static choices travel in `DesignData.model`'s tree structure.)
+    """
+
     nodes: int = DEFAULT_NODES
     mass_fn: Optional[Callable] = None
 
@@ -98,8 +103,8 @@ def prepare(problem: Problem, objective_scale: float = 1.0, nodes: int = DEFAULT
         lower=arr(problem.lower), upper=arr(problem.upper), soil=cast(problem.soil),
         wheel=cast(problem.wheel), load=arr(problem.load), slips=arr(problem.slips),
         limit_values=arr(values), limit_mask=arr(mask), objective_weights=arr(weights),
-        objective_scale=arr(objective_scale), mass=mass)
-    return data, ModelConfig(sinkage_model=problem.sinkage_model, nodes=nodes, mass_fn=mass_fn)
+        objective_scale=arr(objective_scale), mass=mass, model=cast(problem.model))
+    return data, ModelConfig(nodes=nodes, mass_fn=mass_fn)
 
 
 def limit_rows(n_slips: int) -> np.ndarray:
@@ -111,7 +116,7 @@ def design_quantities(x: Float[Array, "3"], data: DesignData, config: ModelConfi
     """Physical quantities of one design x = (D, B, lam) (see the module docstring; SI units)."""
     diameter, width, lam = x[0], x[1], x[2]
     wheel = data.wheel.replace(diameter=diameter, width=width, lam=lam)
-    run = lambda slip: traction_point(wheel, data.soil, data.load, slip, config.sinkage_model, config.nodes)
+    run = lambda slip: traction_point(wheel, data.soil, data.load, slip, data.model, config.nodes)
     tr = jax.vmap(run)(data.slips)
     valid = jnp.all(tr.status == 0)
     status = jnp.bitwise_or.reduce(tr.status).astype(jnp.int32)

@@ -389,8 +389,9 @@ def optimize(problem: Problem, options: Optional[Options] = None,
     Args:
         problem: the `Problem` (see `load_problem`).
         options: `Options` (starts, tolerances); defaults when None.
-        progress: True for a tqdm bar on stderr, or a callable receiving a dict per iteration
-            (phase, iteration, best objective, largest violation, converged starts).
+        progress: True for a tqdm bar on stderr (two plain lines when stderr is not a terminal),
+            or a callable receiving a dict per iteration (phase, iteration, best objective,
+            largest violation, converged starts).
 
     Returns:
         A `DesignResult`: the best feasible design of all starts with its KKT residuals,
@@ -541,14 +542,14 @@ def _infeasible(problem, options, runner, out, measure, v, started):
 
 
 class _Progress:
-    """tqdm bar (progress=True), a user callback, or nothing."""
+    """tqdm bar on `file` (progress=True; plain lines when `file` is not a terminal), a user callback, or nothing."""
 
-    def __init__(self, progress):
+    def __init__(self, progress, file=None):
         self.callback = progress if callable(progress) else None
         self.bar = None
         if progress is True:
-            from tqdm.auto import tqdm
-            self.bar = tqdm(desc="sizing", unit=" iteration", leave=False)
+            from ..sensitivity import progress_bar
+            self.bar = progress_bar(desc="sizing", unit=" iteration", file=file, leave=False)
 
     def update(self, info: dict) -> None:
         if self.callback is not None:

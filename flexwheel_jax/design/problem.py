@@ -23,8 +23,8 @@ import tomllib
 from pathlib import Path
 from typing import Any, Mapping, Union
 
+from ..model import BULLDOZING, CONTACTS, MODEL_RANGES, SINKAGES, TREADS, Model
 from ..params import JLU_M1, REFERENCE_WHEEL, SOIL_RANGES, WHEEL_RANGES, Soil, Wheel
-from ..traction import SINKAGE_MODELS
 from .mass import DEFAULT_MASS_MODEL, MassFunction, MassModel
 
 __all__ = [
@@ -52,7 +52,9 @@ SOIL_PRESETS = {"JLU-M-1": JLU_M1}
 _SOIL_KEYS = ("n", "kc", "kphi", "c", "phi_deg", "K", "density")
 _WHEEL_KEYS = ("k1", "k2", "lug_height", "rebound", "rigid")
 _MASS_KEYS = ("hub", "carcass_areal_density", "rim_linear_density")
-_SECTIONS = ("soil", "wheel", "load", "objective", "variables", "limits", "mass_model")
+_MODEL_CHOICES = {"contact": CONTACTS, "sinkage": SINKAGES, "bulldozing": BULLDOZING, "tread": TREADS}
+_MODEL_KEYS = tuple(_MODEL_CHOICES) + tuple(MODEL_RANGES)
+_SECTIONS = ("soil", "wheel", "load", "objective", "variables", "limits", "mass_model", "model")
 
 
 class ProblemError(ValueError):
@@ -65,14 +67,14 @@ class Problem:
 
     Attributes:
         soil: the soil, with the gravity of its environment (`fw.Soil`).
-        wheel: fixed wheel properties (k1, k2, lug_height, rebound, rigid); its diameter,
+        wheel: fixed wheel properties (k1, k2, lug_height, rebound); its diameter,
             width and lam are placeholders, replaced by the design variables.
         load: vertical load per wheel W (N).
         bounds: {"diameter": (lo, hi) m, "width": (lo, hi) m, "lam": (lo, hi) -}; lo == hi fixes it.
         objective: one of `OBJECTIVES` (maximised).
         slips: design slip(s) i (-); the objective is averaged over them and the sinkage
             and torque limits hold at each of them.
-        sinkage_model: "lyasko" or "equilibrium" (see `fw.traction`).
+        model: the `fw.Model` (contact family, sinkage, bulldozing, tread, a0, a1, lug_effect).
         limits: {name: upper limit} for any subset of `LIMITS` (units in `LIMIT_UNITS`).
         mass_model: a `MassModel` or any traceable function (diameter, width, lam) -> kg.
         name: short label used in reports.
@@ -85,7 +87,7 @@ class Problem:
     bounds: Mapping[str, tuple[float, float]]
     objective: str = "drawbar_pull"
     slips: tuple[float, ...] = (0.2,)
-    sinkage_model: str = "lyasko"
+    model: Model = Model()
     limits: Mapping[str, float] = dataclasses.field(default_factory=dict)
     wheel: Wheel = REFERENCE_WHEEL
     mass_model: Union[MassModel, MassFunction] = DEFAULT_MASS_MODEL
@@ -97,9 +99,8 @@ class Problem:
         where = self.source or "Problem"
         if self.objective not in OBJECTIVES:
             raise ProblemError(f"{where}: objective = {self.objective!r} is not one of {', '.join(OBJECTIVES)}")
-        if self.sinkage_model not in SINKAGE_MODELS:
-            raise ProblemError(f"{where}: sinkage_model = {self.sinkage_model!r} is not one of "
-                               f"{', '.join(SINKAGE_MODELS)}")
+        if not isinstance(self.model, Model):
+            raise ProblemError(f"{where}: model must be a flexwheel_jax.Model, not {type(self.model).__name__}")
         if not (isinstance(self.load, (int, float)) and math.isfinite(self.load) and self.load > 0):
             raise ProblemError(f"{where}: load = {self.load!r} must be a positive number of N")
         slips = tuple(float(s) for s in self.slips)
@@ -153,7 +154,7 @@ class Problem:
         slips = ", ".join(f"{s:g}" for s in self.slips)
         lines = [f"problem  {self.name}" + (f"  ({self.source})" if self.source else ""),
                  f"load     W = {self.load:.6g} N per wheel" + (f"  ({self.load_note})" if self.load_note else ""),
-                 f"soil     gravity {float(self.soil.gravity):g} m/s^2; sinkage model {self.sinkage_model}",
+                 f"soil     gravity {float(self.soil.gravity):g} m/s^2; model {self.model.label}",
                  f"maximize {self.objective} at slip{'s' if len(self.slips) > 1 else ''} {slips}"
                  + ("  (averaged)" if len(self.slips) > 1 else "")]
         for name in VARIABLES:
@@ -211,14 +212,17 @@ def problem_from_dict(data: Mapping[str, Any], source: str = "<problem>", name: 
             raise ProblemError(f"{source}: [{section}] must be a table (a [{section}] section)")
 
     soil = _read_soil(reader, dict(top.get("soil", {})))
-    wheel = _read_wheel(reader, dict(top.get("wheel", {})))
+    wheel_table = dict(top.get("wheel", {}))
+    objective_table = dict(top.get("objective", {}))
+    model = _read_model(reader, dict(top.get("model", {})), wheel_table, objective_table)
+    wheel = _read_wheel(reader, wheel_table, model)
     load, load_note = _read_load(reader, top, soil)
-    objective, slips, model = _read_objective(reader, dict(top.get("objective", {})))
+    objective, slips = _read_objective(reader, objective_table)
     bounds = _read_variables(reader, top)
     limits = _read_limits(reader, dict(top.get("limits", {})))
     mass = _read_mass(reader, dict(top.get("mass_model", {})))
     return Problem(soil=soil, wheel=wheel, load=load, bounds=bounds, objective=objective, slips=slips,
-                   sinkage_model=model, limits=limits, mass_model=mass, name=str(name), source=source,
+                   model=model, limits=limits, mass_model=mass, name=str(name), source=source,
                    load_note=load_note)
 
 
@@ -293,21 +297,49 @@ def _read_soil(reader: _Reader, table: dict) -> Soil:
     return base.replace(**values)
 
 
-def _read_wheel(reader: _Reader, table: dict) -> Wheel:
+def _read_model(reader: _Reader, table: dict, wheel_table: dict, objective_table: dict) -> Model:
+    """[model]: contact, sinkage, bulldozing, tread (strings), a0, a1, lug_effect (numbers).
+
+    Shorthands kept from before [model] existed: [wheel] rigid = true is contact = "rigid",
+    [objective] sinkage_model is sinkage; giving a shorthand and its [model] key is an error.
+    """
+    reader.unknown("model", table, _MODEL_KEYS)
+    if "rigid" in wheel_table:
+        rigid = wheel_table.pop("rigid")
+        if not isinstance(rigid, bool):
+            reader.fail("wheel", "rigid", f"expected true or false, got {rigid!r}")
+        if "contact" in table:
+            reader.fail("wheel", "rigid", "give either [wheel] rigid or [model] contact, not both")
+        table["contact"] = "rigid" if rigid else "flexible"
+    if "sinkage_model" in objective_table:
+        if "sinkage" in table:
+            reader.fail("objective", "sinkage_model", "give either [objective] sinkage_model or [model] sinkage, not both")
+        table["sinkage"] = objective_table.pop("sinkage_model")
+        if table["sinkage"] not in SINKAGES:
+            reader.fail("objective", "sinkage_model", f"{table['sinkage']!r} is not one of {', '.join(SINKAGES)}")
+    values = {}
+    for key, allowed in _MODEL_CHOICES.items():
+        if key in table:
+            if table[key] not in allowed:
+                reader.fail("model", key, f"{table[key]!r} is not one of {', '.join(allowed)}")
+            values[key] = table[key]
+    for key, rng in MODEL_RANGES.items():
+        if key in table:
+            values[key] = _range_number(reader, "model", key, table[key], rng)
+    try:
+        return Model(**values)
+    except ValueError as error:
+        raise ProblemError(f"{reader.source}: [model]: {error}") from None
+
+
+def _read_wheel(reader: _Reader, table: dict, model: Model) -> Wheel:
     for key in ("diameter", "width", "lam"):
         if key in table:
             reader.fail("wheel", key, "is a design variable: set it in [variables] (a number fixes it)")
     reader.unknown("wheel", table, _WHEEL_KEYS)
-    values = {}
-    for key, value in table.items():
-        if key == "rigid":
-            if not isinstance(value, bool):
-                reader.fail("wheel", key, f"expected true or false, got {value!r}")
-            values[key] = value
-        else:
-            values[key] = _range_number(reader, "wheel", key, value, WHEEL_RANGES[key])
+    values = {key: _range_number(reader, "wheel", key, value, WHEEL_RANGES[key]) for key, value in table.items()}
     wheel = REFERENCE_WHEEL.replace(**values)
-    if not wheel.rigid and float(wheel.k1) <= 0 and float(wheel.k2) <= 0:
+    if not model.rigid and float(wheel.k1) <= 0 and float(wheel.k2) <= 0:
         reader.fail("wheel", "k1", "k1 and k2 are both 0: a flexible wheel needs a stiffness > 0")
     return wheel
 
@@ -336,7 +368,7 @@ def _read_load(reader: _Reader, top: dict, soil: Soil) -> tuple[float, str]:
     return load, f"{mass:g} kg x {gravity:g} m/s^2 / {count} wheels"
 
 
-def _read_objective(reader: _Reader, table: dict) -> tuple[str, tuple[float, ...], str]:
+def _read_objective(reader: _Reader, table: dict) -> tuple[str, tuple[float, ...]]:
     reader.unknown("objective", table, ("maximize", "slip", "slips", "sinkage_model"))
     objective = table.get("maximize", "drawbar_pull")
     if objective not in OBJECTIVES:
@@ -352,10 +384,7 @@ def _read_objective(reader: _Reader, table: dict) -> tuple[str, tuple[float, ...
     else:
         slips = (reader.number("objective", "slip", table.get("slip", 0.2), low=0.0, high=1.0,
                                high_inclusive=False, unit="-"),)
-    model = table.get("sinkage_model", "lyasko")
-    if model not in SINKAGE_MODELS:
-        reader.fail("objective", "sinkage_model", f"{model!r} is not one of {', '.join(SINKAGE_MODELS)}")
-    return objective, slips, model
+    return objective, slips
 
 
 def _read_variables(reader: _Reader, top: dict) -> dict[str, tuple[float, float]]:

@@ -127,7 +127,8 @@ class DesignResult:
         if self.problem is not None:
             p = self.problem
             out["problem"] = dict(name=p.name, source=p.source, load=p.load, load_note=p.load_note,
-                                  objective=p.objective, slips=list(p.slips), sinkage_model=p.sinkage_model,
+                                  objective=p.objective, slips=list(p.slips), model=dict(p.model.choices(), **{
+                                      f: float(getattr(p.model, f)) for f in ("a0", "a1", "lug_effect")}),
                                   bounds={k: list(v) for k, v in p.bounds.items()}, limits=dict(p.limits),
                                   gravity=float(p.soil.gravity))
         return out
@@ -148,7 +149,7 @@ class DesignResult:
         lines += [title, "=" * len(title)]
         if p is not None:
             slips = ", ".join(f"{s:g}" for s in p.slips)
-            lines.append(f"maximize {p.objective} at slip {slips} ({p.sinkage_model} sinkage); "
+            lines.append(f"maximize {p.objective} at slip {slips} (model {p.model.label}); "
                          f"W = {p.load:.6g} N per wheel" + (f" ({p.load_note})" if p.load_note else ""))
         lines.append(self.message)
         lines.append("")

@@ -1,0 +1,198 @@
+"""The classical driven rigid wheel of Wong and Reece (1967): stresses, integrals, vertical balance.
+
+Wong, J.Y. and Reece, A.R. (1967), "Prediction of rigid wheel performance based on the
+analysis of soil-wheel stresses, Part I", J. Terramechanics 4(1):81-98; Wong, *Theory of
+Ground Vehicles*, ch. 4. SI units; angles from the downward vertical, r = D/2, b = lam B
+(the library's equivalent width; validation uses lam = 1), k = k_c/b + k_phi:
+
+    theta_2 = 0,   theta_m = (a0 + a1 i) theta_1                                   (angle of max. stress)
+    front, theta_m <= t <= theta_1:  sigma = k r^n (cos t - cos theta_1)^n
+    rear,  0 <= t < theta_m:         sigma = k r^n (cos(theta_1 - t (theta_1 - theta_m)/theta_m) - cos theta_1)^n
+    j(t) = r_s [(theta_1 - t) - (1 - i)(sin theta_1 - sin t)],   tau = (c + sigma tan phi)(1 - e^(-j/K))
+    W   = b r int_0^theta_1 sigma cos t dt + b r_s int_0^theta_1 tau sin t dt      (solved for theta_1)
+    H   = b r_s int tau cos t dt,   R_c = b r int sigma sin t dt,   T = b r_s^2 int tau dt,
+    DP  = H - R_c,   z = r (1 - cos theta_1).
+
+r_s = r, or r + lug_effect * lug_height with `Model(tread="lugs")`: the soil between the
+grousers moves with the wheel, so it is sheared on the cylinder through the grouser tips
+(docs/model.md, "Lugs"). The source's bulldozing (Eq. 27) and tread (Eq. 32) terms, when a
+`Model` switches them on, are added by `traction.traction_from_static` with z' = z_e = z and
+q = k z^n.
+
+Quadrature. Both regions map to s in [0, 1] with the same normal stress: in front
+t = theta_1 - L s (L = theta_1 - theta_m), behind t = theta_m s, and in both
+sigma(s) = k r^n (cos(theta_1 - L s) - cos theta_1)^n, which vanishes like s^n (at the entry
+angle in front, at the exit angle theta_2 = 0 behind). So one set of nodes, with the graded
+product-integration rule of the source's front arc (`quadrature.arc_rule`, s = v^2), serves
+both regions and the power is evaluated once per node for both. Shear displacement and
+the Janosi factor are evaluated at each region's own angles.
+
+Vertical balance. theta_1 is the root of log(F_z(theta_1)/W) in log theta_1 on
+(e^-20 pi/2, pi/2] (`roots.increasing_root`, implicit derivative), started from the
+rigid rim's static entry angle scaled to a front-only contact. No root on (0, pi/2]
+means the soil cannot carry the load below the axle: NO_DYNAMIC_EQUILIBRIUM.
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array
+
+from . import status as st
+from .contact import _log_near_one, _points
+from .geometry import EdgeAngle, sin_small
+from .params import Soil, Wheel
+from .quadrature import DEFAULT_NODES, FRONT_GRADING, arc_rule
+from .roots import increasing_root
+from .static import StaticState, rigid_balance
+from .soil_mechanics import positive_power, safe_power
+
+__all__ = ["wong_reece_static", "wong_reece_contact", "wong_reece_sums", "shear_radius", "start_angle"]
+
+_LOG_BRACKET = 20.0
+_HALF_PI = 0.5 * math.pi
+
+
+def wong_reece_static(wheel: Wheel, soil: Soil, load, model, nodes: int = DEFAULT_NODES) -> StaticState:
+    """The per-geometry part: the rigid rim's static balance (`static.rigid_balance`).
+
+    Wong–Reece has no slip-independent balance of its own; the rigid rim's static entry
+    angle only seeds the root search (`start_angle`), and its modulus k is reused.
+    """
+    return rigid_balance(wheel, soil, load, model, nodes)
+
+
+def shear_radius(wheel: Wheel, model) -> Array:
+    """r_s (m): the radius of the shear surface, r + lug_effect h for `tread="lugs"`, else r."""
+    if model.tread == "lugs":
+        return wheel.radius + model.lug_effect * wheel.lug_height
+    return wheel.radius
+
+
+def start_angle(static_angle, ratio, n):
+    """Starting theta_1 (rad) from the rigid rim's static entry angle theta_s (both arcs loaded).
+
+    Small angles, shear lift neglected: the symmetric contact carries 2 * 2^-n theta_s^(2n+1) B,
+    the Wong–Reece contact 2^-n theta_1^(2n+1) J_a / (1 - a), with B = int_0^1 (1 - u^2)^n du and
+    J_a = int_a^1 (1 - u^2)^n du taken at n = 1 (B = 2/3, J_a = (1 - a) - (1 - a^3)/3).
+    Only a start: the root is found by `increasing_root`.
+    """
+    a = ratio
+    j_a = (1.0 - a) - (1.0 - a * a * a) / 3.0
+    factor = 2.0 * (2.0 / 3.0) * (1.0 - a) / j_a
+    return static_angle * jnp.exp(jnp.log(factor) / (2.0 * n + 1.0))
+
+
+def _edge(theta):
+    """cos, sin of an angle in [0, pi/2] from its half angle (polynomial sine)."""
+    half_sin = sin_small(0.5 * theta)
+    half_cos = jnp.sqrt(1.0 - half_sin * half_sin)
+    return 1.0 - 2.0 * half_sin * half_sin, 2.0 * half_sin * half_cos, half_sin
+
+
+def wong_reece_sums(theta1, slip, radius, shear_r, modulus, n, c, tan_phi, K, ratio, rule) -> dict[str, Array]:
+    """The stress integrals over the contact for an entry angle theta_1 (rad), Pa·rad.
+
+    Keys: normal_cos = int sigma cos t, normal_sin = int sigma sin t, shear = int tau,
+    shear_cos = int tau cos t, shear_sin = int tau sin t, each over [0, theta_1] (front and
+    rear region), with the equations of the module docstring. Scalars per point; `rule` is
+    the graded `quadrature.ArcRule` shared by both regions (trailing node axis).
+
+    Args:
+        theta1: entry angle (rad). slip: i (-). radius: r (m). shear_r: r_s (m).
+        modulus: k (N/m^(n+2)). n, c (Pa), tan_phi, K (m): soil. ratio: a = a0 + a1 i (-).
+        rule: `quadrature.arc_rule(n, nodes, FRONT_GRADING, dtype)`.
+    """
+    dtype = jnp.result_type(theta1)
+    floor = float(np.sqrt(np.finfo(dtype).tiny))
+    edge_cos, edge_sin, _ = _edge(theta1)
+    max_angle = ratio * theta1                                    # theta_m
+    front_length = theta1 - max_angle                             # L
+    col = lambda x: jnp.asarray(x)[..., None]
+    front = _points(col(edge_cos), col(edge_sin), col(front_length), rule)
+    # sigma_j / s_j^n = k (r gap_j / s_j)^n = k g_e^n y_j^n with g_e = r L sin theta_1 and
+    # y_j in [0.45, 1] (as on the source's arcs, `contact.contact_sums`): one exp per node.
+    edge_value = jnp.maximum(radius * front_length * edge_sin, floor)
+    y = radius[..., None] * front.reduced_gap / edge_value[..., None]
+    reduced_sigma = (modulus * positive_power(edge_value, n))[..., None] * jnp.exp(n[..., None] * _log_near_one(y))
+    # Rear region: t = theta_m s.
+    rear_angle = col(max_angle) * rule.s
+    rear_cos, rear_sin, _ = _edge(rear_angle)
+    # Shear displacement: front with sin theta_1 - sin t = 2 sin(u/2) cos(theta_1 - u/2) (no cancellation).
+    advance = col(1.0 - slip)
+    half_sin = sin_small(0.5 * front.u)
+    half_cos = jnp.sqrt(1.0 - half_sin * half_sin)
+    front_drop = 2.0 * half_sin * (col(edge_cos) * half_cos + col(edge_sin) * half_sin)
+    front_j = col(shear_r) * (front.u - advance * front_drop)
+    rear_j = col(shear_r) * ((col(theta1) - rear_angle) - advance * (col(edge_sin) - rear_sin))
+    inverse_k = col(1.0 / K)
+    front_mob = 1.0 - jnp.exp(-front_j * inverse_k)
+    rear_mob = 1.0 - jnp.exp(-rear_j * inverse_k)
+    normal_w = rule.singular * reduced_sigma                      # per node, both regions
+    cohesion_w = rule.smooth * col(c)
+    front_tau = col(front_length) * (cohesion_w * front_mob + col(tan_phi) * normal_w * front_mob)
+    rear_tau = col(max_angle) * (cohesion_w * rear_mob + col(tan_phi) * normal_w * rear_mob)
+    front_sigma = col(front_length) * normal_w
+    rear_sigma = col(max_angle) * normal_w
+    total = lambda f, r: jnp.sum(f + r, axis=-1)
+    return dict(
+        normal_cos=total(front_sigma * front.cos_t, rear_sigma * rear_cos),
+        normal_sin=total(front_sigma * front.sin_t, rear_sigma * rear_sin),
+        shear=total(front_tau, rear_tau),
+        shear_cos=total(front_tau * front.cos_t, rear_tau * rear_cos),
+        shear_sin=total(front_tau * front.sin_t, rear_tau * rear_sin),
+    )
+
+
+def wong_reece_contact(static: StaticState, wheel: Wheel, soil: Soil, load, slip, model,
+                       nodes: int = DEFAULT_NODES):
+    """Contact forces of the Wong–Reece wheel at one slip (module docstring), a `traction.ContactForces`.
+
+    Canonical scalar inputs (traceable, no raising). theta_1 solves the vertical balance
+    (implicit derivative); flags: NO_DYNAMIC_EQUILIBRIUM (no root below the axle),
+    SOIL_ABOVE_AXLE (theta_1 = pi/2), NOT_CONVERGED.
+    """
+    from .traction import ContactForces
+
+    dtype = jnp.result_type(static.modulus)
+    radius = wheel.radius
+    shear_r = shear_radius(wheel, model)
+    eq_width = wheel.equivalent_width
+    k = static.modulus
+    tan_phi = jnp.tan(soil.phi)
+    ratio = model.a0 + model.a1 * slip
+    rule = arc_rule(soil.n, nodes, FRONT_GRADING, dtype)
+
+    def sums(theta1):
+        return wong_reece_sums(theta1, slip, radius, shear_r, k, soil.n, soil.c, tan_phi, soil.K, ratio, rule)
+
+    def vertical(s):
+        return eq_width * (radius * s["normal_cos"] + shear_r * s["shear_sin"])
+
+    def residual(log_theta1):
+        return jnp.log(vertical(sums(jnp.exp(log_theta1))) / load)
+
+    log_upper = jnp.full_like(radius * load, math.log(_HALF_PI))
+    guess = jnp.log(jnp.clip(start_angle(static.entry_angle, ratio, soil.n), 1e-6, _HALF_PI))
+    log_theta1, info = increasing_root(residual, log_upper - _LOG_BRACKET, log_upper, guess,
+                                       atol=32.0 * float(jnp.finfo(dtype).eps))
+    theta1 = jnp.exp(log_theta1)
+    s = sums(theta1)
+    edge_cos, edge_sin, half_sin = _edge(theta1)
+    sinkage = 2.0 * radius * half_sin * half_sin                # r (1 - cos theta_1)
+    entry = EdgeAngle(angle=theta1, cos=edge_cos, sin=edge_sin, below_axle=theta1 < _HALF_PI)
+    status = jnp.where(info.bracketed, 0, st.NO_DYNAMIC_EQUILIBRIUM)
+    status |= jnp.where(info.converged | ~info.bracketed, 0, st.NOT_CONVERGED)
+    status |= jnp.where(entry.below_axle, 0, st.SOIL_ABOVE_AXLE)
+    zero = jnp.zeros_like(theta1)
+    return ContactForces(
+        sinkage=sinkage, static_sinkage=sinkage, entry=entry, exit_angle=zero, flat_angle=zero,
+        deformation=zero, surcharge=k * safe_power(sinkage, soil.n),
+        thrust=eq_width * shear_r * s["shear_cos"],
+        compaction=eq_width * radius * s["normal_sin"],
+        torque=eq_width * shear_r * shear_r * s["shear"],
+        vertical=vertical(s),
+        status=status.astype(jnp.int32))

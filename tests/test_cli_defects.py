@@ -1,0 +1,95 @@
+"""Issue 12, item 5: `flexwheel predict` with invalid slips, and progress output to a file or pipe.
+
+1. A table whose every slip is invalid prints the reasons and exits 1 (was a TypeError in `cli._table`).
+2. An invalid slip's reason does not widen the table's columns.
+3. A progress bar on a stream that is not a terminal writes plain lines, never carriage returns.
+"""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+import pytest
+
+from flexwheel_jax import cli
+from flexwheel_jax.status import MESSAGES, NO_STATIC_EQUILIBRIUM
+from flexwheel_jax.sensitivity import progress_bar
+
+ROOT = Path(__file__).resolve().parents[1]
+HEADS = ["slip"] + [f"{short} [{unit}]" for _, short, unit, _ in cli.QUANTITIES]
+
+
+def tables(stdout: str) -> list[list[str]]:
+    """The printed tables (title, header, rows), without the inputs line."""
+    return [block.splitlines() for block in stdout.split("\n\n")[1:]]
+
+
+def test_every_slip_invalid_prints_reasons_and_exits_1(capsys):
+    code = cli.main(["predict", "--load", "1e7", "--slip", "0", "0.3"])
+    out, err = capsys.readouterr()
+    assert code == 1
+    assert "Traceback" not in err and "no valid slip" in err
+    found = tables(out)
+    assert found
+    for title, header, *rows in found:
+        assert header.split()[0] == "slip" and len(rows) == 2
+        for row, slip in zip(rows, ("0.00", "0.30")):
+            assert row.startswith(f"{slip}  invalid: ")
+            assert any(message in row for message in MESSAGES.values())
+    assert MESSAGES[NO_STATIC_EQUILIBRIUM] in out  # in words
+
+
+def test_some_invalid_slips_keep_column_widths_and_exit_0(capsys):
+    code = cli.main(["predict", "--load", "30000", "--slip", "0", "0.5", "0.9"])
+    out, err = capsys.readouterr()
+    assert code == 0 and "Traceback" not in err and "no valid slip" not in err
+    with_invalid = 0
+    for title, header, *rows in tables(out):
+        valid = [row for row in rows if "invalid" not in row]
+        invalid = [row for row in rows if "invalid" in row]
+        assert valid, title
+        cells = [row.split() for row in valid]
+        widths = [max([len(h)] + [len(c[i]) for c in cells]) for i, h in enumerate(HEADS)]
+        assert header == "  ".join(h.rjust(w) for h, w in zip(HEADS, widths)), title
+        assert all(len(row) == len(header) for row in valid)
+        for row in invalid:
+            assert row.startswith("0.90  invalid: ") and any(message in row for message in MESSAGES.values())
+        with_invalid += bool(invalid)
+    assert with_invalid  # the lyasko tables have 0.9 invalid (soil above the axle)
+
+
+class Terminal(io.StringIO):
+    def isatty(self):
+        return True
+
+
+def test_progress_bar_writes_plain_lines_when_not_a_tty():
+    stream = io.StringIO()
+    bar = progress_bar(desc="sizing", unit=" iteration", file=stream, leave=False)
+    for i in range(40):
+        bar.set_postfix_str(f"augmented Lagrangian: best feasible {i}")
+        bar.update(1)
+    bar.close()
+    assert list(progress_bar(range(0, 10, 3), desc="model evaluations", unit="batch", file=stream)) == [0, 3, 6, 9]
+    out = stream.getvalue()
+    assert "\r" not in out
+    assert out.splitlines() == ["sizing: started", "sizing: done at iteration 40 (augmented Lagrangian: best feasible 39)",
+                                "model evaluations: started", "model evaluations: done at batch 4 of 4"]
+    terminal = Terminal()  # on a terminal it is still a tqdm bar
+    bar = progress_bar(desc="sizing", unit=" iteration", file=terminal, leave=False)
+    bar.update(1)
+    bar.close()
+    assert "\r" in terminal.getvalue()
+
+
+def test_optimizer_progress_to_a_non_tty_stderr_has_no_carriage_returns(capsys):
+    import flexwheel_jax.design as fwd
+
+    problem = fwd.load_problem(ROOT / "tests" / "data" / "smoke.toml")
+    result = fwd.optimize(problem, fwd.Options(starts=2), progress=True)
+    err = capsys.readouterr().err
+    assert result.feasible
+    assert "\r" not in err
+    lines = [line for line in err.splitlines() if line.startswith("sizing")]
+    assert lines[0] == "sizing: started" and lines[-1].startswith("sizing: done at iteration ") and len(lines) == 2
