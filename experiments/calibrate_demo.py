@@ -54,7 +54,7 @@ def parse_args(argv=None):
     p.add_argument("--noise", type=float, default=0.03, help="noise std as a fraction of each quantity's RMS")
     p.add_argument("--missing", type=float, default=0.1, help="fraction of measurement cells left empty")
     p.add_argument("--seed", type=int, default=0, help="noise seed")
-    p.add_argument("--sinkage-model", choices=fw.SINKAGE_MODELS, default="lyasko")
+    fp.add_model_options(p)
     args = p.parse_args(argv)
     if args.quick:
         args.rows = min(args.rows, 8)
@@ -80,15 +80,15 @@ def split(values: dict, wheel, soil):
     return wheel.replace(**wheel_changes), soil.replace(**soil_changes)
 
 
-def model_curves(wheel, soil, load, slips, sinkage_model) -> dict[str, np.ndarray]:
-    y, status = sens.outputs_rows(sens.pack_parameters(wheel, soil, load, slips), wheel.rigid, sinkage_model)
+def model_curves(wheel, soil, load, slips, model) -> dict[str, np.ndarray]:
+    y, status = sens.outputs_rows(sens.pack_parameters(wheel, soil, load, slips, model), model)
     fw.status.raise_for_status(status, "calibrate_demo model curve")
     return {q: y[:, k] for k, q in enumerate(sens.QUANTITIES)}
 
 
-def synthetic_data(args, wheel, soil) -> dict[str, np.ndarray]:
+def synthetic_data(args, wheel, soil, model) -> dict[str, np.ndarray]:
     slips = np.linspace(args.slip_min, args.slip_max, args.rows)
-    clean = model_curves(wheel, soil, args.load, slips, args.sinkage_model)
+    clean = model_curves(wheel, soil, args.load, slips, model)
     rng = np.random.default_rng(args.seed)
     data = {"slip": slips}
     for q in DATA_QUANTITIES:
@@ -108,7 +108,7 @@ def write_data_csv(path: Path, data: dict[str, np.ndarray], load: float) -> Path
 
 
 def plot_fit(path: Path, result, truth_curves, start_curves, fine_slips, title: str) -> None:
-    fitted = model_curves(result.wheel, result.soil, result.load, fine_slips, result.sinkage_model)
+    fitted = model_curves(result.wheel, result.soil, result.load, fine_slips, result.model)
     fig, axes = fp.plt.subplots(1, 3, figsize=(16, 5))
     for q, ax in zip(DATA_QUANTITIES, axes):
         label, unit, factor = LABELS[q]
@@ -127,6 +127,7 @@ def plot_fit(path: Path, result, truth_curves, start_curves, fine_slips, title: 
 
 def main(argv=None) -> int:
     args = parse_args(argv)
+    model = fp.model_from_args(args)
     out = fp.output_dir(args.out)
     start_wheel, soil = fw.REFERENCE_WHEEL, fw.JLU_M1
     unknown = [p for p in args.params if p not in sens.WHEEL_FIELDS + sens.SOIL_FIELDS]
@@ -135,18 +136,18 @@ def main(argv=None) -> int:
     truth = true_values(args, start_wheel, soil)
     true_wheel, true_soil = split(truth, start_wheel, soil)
 
-    data = synthetic_data(args, true_wheel, true_soil)
+    data = synthetic_data(args, true_wheel, true_soil, model)
     data_path = write_data_csv(out / "calibration_synthetic_data.csv", data, args.load)
 
     started = time.perf_counter()
     result = calibrate(data_path, start_wheel, soil, args.load, params=tuple(args.params),
-                       sinkage_model=args.sinkage_model)
+                       model=model)
     elapsed = time.perf_counter() - started
 
     print(f"Synthetic soil-bin data: {args.rows} slips {args.slip_min:g}-{args.slip_max:g}, W = {args.load:g} N, "
           f"noise {100 * args.noise:g} % of each quantity's RMS, {100 * args.missing:g} % cells missing "
           f"-> {result.observations} observations")
-    print(f"Fit ({args.sinkage_model} sinkage): {result.iterations} Levenberg-Marquardt iterations, "
+    print(f"Fit ({model.label}): {result.iterations} Levenberg-Marquardt iterations, "
           f"{'converged' if result.converged else 'NOT converged'} ({result.message}), {elapsed:.1f} s")
     print(f"  {'parameter':>10} {'true':>12} {'start':>12} {'fitted':>12} {'stderr':>11} {'|z|':>6}")
     z = {}
@@ -165,8 +166,8 @@ def main(argv=None) -> int:
         + "   (the source's own model: sinkage 13.9 %, drawbar pull 11.5 %, torque 14.8 %)")
 
     fine = np.linspace(args.slip_min, args.slip_max, 60)
-    truth_curves = model_curves(true_wheel, true_soil, args.load, fine, args.sinkage_model)
-    start_curves = model_curves(start_wheel, soil, args.load, fine, args.sinkage_model)
+    truth_curves = model_curves(true_wheel, true_soil, args.load, fine, model)
+    start_curves = model_curves(start_wheel, soil, args.load, fine, model)
     fig_path = out / "calibration_fit.png"
     fitted_text = ", ".join(f"{n} = {result.values[n]:.4g} ± {result.stderr[n]:.2g} (true {truth[n]:.4g})"
                             for n in result.parameters)
@@ -180,7 +181,7 @@ def main(argv=None) -> int:
         correlation=result.correlation.tolist(), mean_relative_error=result.mean_relative_error,
         rms_error=result.rms_error, observations=result.observations, iterations=result.iterations,
         converged=result.converged, message=result.message, noise=args.noise, seed=args.seed,
-        sinkage_model=args.sinkage_model, load=args.load, seconds=elapsed,
+        model=dict(label=model.label, **model.choices()), load=args.load, seconds=elapsed,
     ), indent=2))
     for path in (data_path, json_path, fig_path):
         print(f"wrote {path}")

@@ -71,6 +71,8 @@ def stage_functions(n, model, load):
     diameters, widths = jnp.meshgrid(jnp.linspace(0.4, 2.0, n), jnp.linspace(0.1, 0.8, n), indexing="ij")
     diameters, widths = diameters.ravel(), widths.ravel()
     wheel = lambda d, b: f64(fw.Wheel(diameter=d, width=b))
+    # The flexible wheel with this sinkage model (before `fw.Model`, the sinkage model's name).
+    model = fw.Model(sinkage=model) if hasattr(fw, "Model") else model
 
     def static(d, b):
         return solve_static(wheel(d, b), soil, load)

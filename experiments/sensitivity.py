@@ -1,6 +1,7 @@
 """Elasticities (p/y) dy/dp of drawbar pull, sinkage and torque at a design point and across slip.
 
-Every wheel field, soil field, the load and the slip; all derivatives from one `jax.jacfwd`
+Every wheel field, soil field, model coefficient (a0, a1, lug_effect), the load and the slip;
+all derivatives from one `jax.jacfwd`
 (`flexwheel_jax.sensitivity.elasticities`). Writes into --out (default experiments/out/):
 
   sensitivity_reference.csv   one row per parameter: value, unit, dy/dp and (p/y) dy/dp for each output
@@ -72,13 +73,13 @@ def slip_table(slips, curve: sens.Sensitivity) -> dict[str, np.ndarray]:
 
 def tornado_changes(wheel, soil, load, slip, model, perturbation):
     """Full-model change of every output for p -> p (1 -/+ perturbation), each parameter alone."""
-    nominal = np.asarray(sens.pack_parameters(wheel, soil, load, slip))
+    nominal = np.asarray(sens.pack_parameters(wheel, soil, load, slip, model))
     count = len(sens.PARAMETERS)
     vectors = np.repeat(nominal[None, :], 1 + 2 * count, axis=0)
     for j in range(count):
         vectors[1 + 2 * j, j] *= 1.0 - perturbation
         vectors[2 + 2 * j, j] *= 1.0 + perturbation
-    values, status = sens.outputs_rows(vectors, wheel.rigid, model)
+    values, status = sens.outputs_rows(vectors, model)
     low = values[1::2] - values[0]
     high = values[2::2] - values[0]
     ok = (status[1::2] == 0) & (status[2::2] == 0)
@@ -137,24 +138,24 @@ def plot_vs_slip(path, slips, curve: sens.Sensitivity, reference: sens.Sensitivi
 
 def main(argv=None) -> int:
     args = parse_args(argv)
+    model = fp.model_from_args(args)
     out = fp.output_dir(args.out)
     wheel = fw.Wheel(diameter=args.diameter, width=args.width, lam=args.lam)
     soil = fw.JLU_M1.replace(gravity=args.gravity)
-    fw.validate_inputs(wheel, soil, args.load, args.slip)
+    fw.validate_inputs(wheel, soil, args.load, args.slip, model=model)
     started = time.perf_counter()
 
-    point = sens.elasticities(wheel, soil, args.load, args.slip, sinkage_model=args.sinkage_model)
+    point = sens.elasticities(wheel, soil, args.load, args.slip, model=model)
     if not bool(point.valid):
         fw.status.raise_for_status(point.status, "sensitivity at the design point")
     slips = np.linspace(args.slip_min, args.slip_max, args.slip_points)
-    curve = sens.elasticities(wheel, soil, args.load, slips, sinkage_model=args.sinkage_model)
-    _, low, high, ok = tornado_changes(wheel, soil, args.load, args.slip, args.sinkage_model,
-                                             args.perturbation)
+    curve = sens.elasticities(wheel, soil, args.load, slips, model=model)
+    _, low, high, ok = tornado_changes(wheel, soil, args.load, args.slip, model, args.perturbation)
     elapsed = time.perf_counter() - started
 
     design = (f"D = {args.diameter:g} m, B = {args.width:g} m, lambda = {args.lam:g}, JLU-M-1 "
               f"(g = {args.gravity:g} m/s^2), W = {args.load:g} N")
-    print(f"Elasticities (p/y) dy/dp at {design}, slip {args.slip:g}, {args.sinkage_model} sinkage")
+    print(f"Elasticities (p/y) dy/dp at {design}, slip {args.slip:g}, {model.label}")
     print(f"  DP = {float(point.value[0]):.2f} N, sinkage = {1000 * float(point.value[1]):.3f} mm, "
           f"torque = {float(point.value[2]):.2f} N·m")
     print(f"  {'parameter':>11} {'value':>12} {'unit':>10} {'E(DP)':>9} {'E(sinkage)':>11} {'E(torque)':>10}")
@@ -172,7 +173,7 @@ def main(argv=None) -> int:
 
     path = out / "sensitivity_vs_slip.png"
     plot_vs_slip(path, slips, curve, point, args.top, args.load,
-                 f"Elasticities across slip: {design}, {args.sinkage_model} sinkage")
+                 f"Elasticities across slip: {design}, {model.label}")
     written.append(path)
 
     path = out / "sensitivity_tornado.png"

@@ -1,6 +1,6 @@
 """Compare the design optimiser with SciPy's SLSQP on the same model and problems.
 
-    python experiments/slsqp_comparison.py [PROBLEM.toml ...] [--starts N] [--sinkage-model M] [--out DIR]
+    python experiments/slsqp_comparison.py [PROBLEM.toml ...] [--starts N] [--sinkage M] [--out DIR]
 
 Both methods solve the same scaled problem (see `flexwheel_jax.design.evaluate`):
 minimise f(z) = -objective/S over z in [0, 1]^k (the free variables) subject to
@@ -40,8 +40,8 @@ def parse_args(argv=None):
     parser.add_argument("--starts", type=int, default=8, help="start points for both methods (default 8)")
     parser.add_argument("--ftol", type=float, default=1e-10, help="SLSQP ftol (default 1e-10)")
     parser.add_argument("--maxiter", type=int, default=200, help="SLSQP iterations per start (default 200)")
-    parser.add_argument("--sinkage-model", choices=("lyasko", "equilibrium"),
-                        help="override every problem's sinkage model")
+    parser.add_argument("--sinkage", "--sinkage-model", choices=("lyasko", "equilibrium"),
+                        help="override every problem's sinkage model (its Model's sinkage)")
     parser.add_argument("--out", default=str(ROOT / "experiments" / "out"), help="output directory")
     return parser.parse_args(argv)
 
@@ -129,9 +129,12 @@ def main(argv=None) -> int:
     rows = []
     for path in args.problems:
         problem = fwd.load_problem(path)
-        if args.sinkage_model:
-            problem = problem.replace(sinkage_model=args.sinkage_model,
-                                      name=f"{problem.name} ({args.sinkage_model})")
+        if args.sinkage:
+            try:
+                model = problem.model.replace(sinkage=args.sinkage)
+            except ValueError as error:
+                raise SystemExit(f"{path}: --sinkage {args.sinkage}: {error}") from None
+            problem = problem.replace(model=model, name=f"{problem.name} ({args.sinkage})")
         print(f"{problem.name}: compiling ...", flush=True)
         fwd.warm_up(problem, options)
         started = time.perf_counter()
@@ -155,7 +158,7 @@ def main(argv=None) -> int:
                              (np.asarray(ours["design"]) - np.asarray(theirs["design"])) / span)))))
     text = table(rows)
     print(text)
-    stem = "slsqp_comparison" + (f"_{args.sinkage_model}" if args.sinkage_model else "")
+    stem = "slsqp_comparison" + (f"_{args.sinkage}" if args.sinkage else "")
     (out / f"{stem}.md").write_text(text + "\n")
     (out / f"{stem}.json").write_text(json.dumps(rows, indent=2) + "\n")
     print(f"wrote {out / (stem + '.md')} and {out / (stem + '.json')}")

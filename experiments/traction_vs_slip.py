@@ -4,8 +4,8 @@ Sinkage z', drawbar pull DP and driving torque T of the reference wheel (D = 1.0
 B = 0.3 m, lambda = 0.75; the size is this project's assumption, the source does not give
 it) on JLU-M-1 at a load of 4000 N, for slips 0-0.8, with both sinkage models ("lyasko",
 the source's Eq. 12, and "equilibrium", F_z = W) and for the flexible wheel and the
-rigid-rim baseline of the same size. Each of the four cases is one `flexwheel_jax.sweep`
-over slip (the static balance is solved once per case).
+rigid-rim baseline of the same size (`fw.Model(contact=wheel, sinkage=model)`). Each of the
+four cases is one `flexwheel_jax.sweep` over slip (the static balance is solved once per case).
 
 Writes into --out (default experiments/out/):
     traction_vs_slip.png   three panels (sinkage, drawbar pull, torque vs slip), 4 curves each
@@ -65,7 +65,7 @@ def run(args):
 
     def one(case):
         model, kind = case
-        return sweep(wheel.replace(rigid=kind == "rigid"), soil, args.load, slip=slips, sinkage_model=model)
+        return sweep(wheel, soil, args.load, slip=slips, model=fw.Model(contact=kind, sinkage=model))
 
     # The four cases are four compiled programs; XLA compiles outside the GIL, so threads
     # let them compile side by side on several cores (compilation dominates this script).

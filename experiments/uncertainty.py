@@ -41,7 +41,7 @@ def parse_args(argv=None):
     p.add_argument("--samples", type=int, default=100_000, help="number of Monte Carlo draws")
     p.add_argument("--cov", type=float, default=0.1, help="coefficient of variation of every perturbed field (-)")
     p.add_argument("--fields", nargs="+", default=list(sens.UNCERTAIN_SOIL_FIELDS),
-                   help="fields to perturb (Soil or Wheel float fields)")
+                   help="fields to perturb (Soil, Wheel or Model float fields)")
     p.add_argument("--seed", type=int, default=0, help="PRNG seed")
     fp.add_design_point(p, slip_help="design slip ratio i (-)")
     p.add_argument("--chunk-size", type=int, default=sens.OUTPUT_BATCH, help="draws per vmapped call")
@@ -110,14 +110,15 @@ def quantile_table(summary: sens.MonteCarloSummary) -> dict[str, list]:
 
 def main(argv=None) -> int:
     args = parse_args(argv)
+    model = fp.model_from_args(args)
     out = fp.output_dir(args.out)
     wheel = fw.Wheel(diameter=args.diameter, width=args.width, lam=args.lam)
     soil = fw.JLU_M1.replace(gravity=args.gravity)
-    fw.validate_inputs(wheel, soil, args.load, args.slip)
+    fw.validate_inputs(wheel, soil, args.load, args.slip, model=model)
 
     started = time.perf_counter()
     summary = sens.monte_carlo(wheel, soil, args.load, args.slip, cov=args.cov, samples=args.samples,
-                               seed=args.seed, fields=args.fields, sinkage_model=args.sinkage_model,
+                               seed=args.seed, fields=args.fields, model=model,
                                chunk_size=args.chunk_size, progress=True)
     elapsed = time.perf_counter() - started
 
@@ -126,7 +127,7 @@ def main(argv=None) -> int:
     design = (f"D = {args.diameter:g} m, B = {args.width:g} m, lambda = {args.lam:g}, W = {args.load:g} N, "
               f"slip {args.slip:g}")
     print(f"Monte Carlo: {summary.samples:,} draws of {', '.join(summary.fields)} "
-          f"(cov {100 * args.cov:g} %), JLU-M-1, {design}, {args.sinkage_model} sinkage")
+          f"(cov {100 * args.cov:g} %), JLU-M-1, {design}, {model.label}")
     print(f"  {summary.samples / elapsed:,.0f} draws/s ({elapsed:.1f} s including compilation)")
     print(f"  invalid draws: {summary.invalid_count} ({100 * summary.invalid_fraction:.3f} %)"
           + "".join(f"\n    {n}: {text}" for text, n in summary.status_counts.items()))
@@ -145,7 +146,7 @@ def main(argv=None) -> int:
     path = out / "uncertainty_summary.json"
     record = summary.to_dict()
     record.update(design=dict(diameter=args.diameter, width=args.width, lam=args.lam, load=args.load,
-                              slip=args.slip, gravity=args.gravity, sinkage_model=args.sinkage_model),
+                              slip=args.slip, gravity=args.gravity, model=model.choices()),
                   rank_correlation_with_drawbar_pull=correlations,
                   units=dict(drawbar_pull="N", sinkage="m", torque="N·m"),
                   seconds=elapsed)

@@ -1,10 +1,11 @@
 """Width and diameter study: the source's parameter study at 3750 N (its Fig. 12).
 
 Sinkage z', compaction resistance R_c, bulldozing resistance R_b and drawbar pull DP of
-the flexible wheel (lambda = 0.75, other fields the reference wheel's) on JLU-M-1 at a load
-of 3750 N, over a width x diameter grid, at a stated design slip (default 0.2; the source
-does not say at which slip its Fig. 12 was computed, nor its ranges: the defaults span the
-soil bin's test wheels, D 0.8-1.2 m and B up to 0.55 m). One `flexwheel_jax.sweep` over
+the flexible wheel (lambda = 0.75, other fields the reference wheel's; --contact, --sinkage,
+--bulldozing, --tread choose another `fw.Model`) on JLU-M-1 at a load of 3750 N, over a
+width x diameter grid, at a stated design slip (default 0.2; the source does not say at
+which slip its Fig. 12 was computed, nor its ranges: the defaults span the soil bin's test
+wheels, D 0.8-1.2 m and B up to 0.55 m). One `flexwheel_jax.sweep` over
 slip x width x diameter computes every figure and check.
 
 The script then checks the source's stated trends against what this model gives, on every
@@ -26,7 +27,7 @@ Writes into --out (default experiments/out/):
 
 Examples:
     python experiments/width_diameter.py
-    python experiments/width_diameter.py --slip 0.3 --sinkage-model equilibrium
+    python experiments/width_diameter.py --slip 0.3 --sinkage equilibrium
     python experiments/width_diameter.py --quick --out /tmp/wd
 """
 
@@ -75,8 +76,7 @@ def parse_args(argv=None):
     parser.add_argument("--points", type=int, nargs=2, default=[36, 41], metavar=("NB", "ND"),
                         help="grid points in width and diameter (default 36 41; --quick: 6 5)")
     parser.add_argument("--lam", type=float, default=0.75, help="equivalent-width coefficient (-), default 0.75")
-    parser.add_argument("--sinkage-model", choices=fw.SINKAGE_MODELS, default="lyasko",
-                        help="sinkage model (default lyasko, the source's)")
+    fp.add_model_options(parser)
     parser.add_argument("--gravity", type=float, default=9.81, help="gravity (m/s^2), default 9.81 (soil bin)")
     args = parser.parse_args(argv)
     if args.quick:
@@ -126,7 +126,7 @@ def trend_report(result, design_slip: float, args) -> str:
     widths, diameters = result.axes["width"], result.axes["diameter"]
     ax = {"width": result.axis("width") - 1, "diameter": result.axis("diameter") - 1}
     design = int(np.argmin(np.abs(slips - design_slip)))
-    lines = [f"Source trends vs this model (sinkage model {result.sinkage_model!r}, W = {args.load:g} N, "
+    lines = [f"Source trends vs this model (model: {result.model.label}; W = {args.load:g} N, "
              f"B {widths[0]:g}-{widths[-1]:g} m, D {diameters[0]:g}-{diameters[-1]:g} m, "
              f"lambda = {args.lam:g}), at design slip i = {slips[design]:g}:"]
     valid = result.valid[design]
@@ -164,7 +164,7 @@ def write_figures(result, design_slip: float, args, out):
     design = int(np.argmin(np.abs(slips - design_slip)))
     widths, diameters = result.axes["width"], result.axes["diameter"]
     valid = result.valid[design]
-    tag = (f"W = {args.load:g} N, i = {slips[design]:g}, λ = {args.lam:g}, {result.sinkage_model} sinkage, "
+    tag = (f"W = {args.load:g} N, i = {slips[design]:g}, λ = {args.lam:g}, {result.model.label}, "
            "JLU-M-1")
 
     pick = lambda values: sorted({int(round(k)) for k in np.linspace(0, len(values) - 1, min(5, len(values)))})
@@ -195,7 +195,7 @@ def main(argv=None):
     wheel = fw.REFERENCE_WHEEL.replace(lam=args.lam)
     soil = fw.JLU_M1.replace(gravity=args.gravity)
     slips = np.array(sorted({round(s, 12) for s in [args.slip, *args.check_slips]}))
-    result = sweep(wheel, soil, args.load, sinkage_model=args.sinkage_model,
+    result = sweep(wheel, soil, args.load, model=fp.model_from_args(args),
                    slip=slips,
                    width=np.linspace(*args.width, args.points[0]),
                    diameter=np.linspace(*args.diameter, args.points[1]))

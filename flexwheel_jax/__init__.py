@@ -24,11 +24,19 @@ from .traction import (
 from .calibrate import CalibrationResult, calibrate
 from .sensitivity import MonteCarloSummary, Sensitivity, elasticities, monte_carlo
 from .sweep import SingleDeviceWarning, Sweep, sweep
+from .measurements import MeasurementError, SingleWheelTests, read_single_wheel_tests
+from .validation import ValidationReport, cross_validate, validate
 
 __version__ = "0.1.0"
 
 __all__ = [
     "CalibrationResult",
+    "MeasurementError",
+    "SingleWheelTests",
+    "ValidationReport",
+    "cross_validate",
+    "read_single_wheel_tests",
+    "validate",
     "DEFAULT_NODES",
     "MonteCarloSummary",
     "Sensitivity",

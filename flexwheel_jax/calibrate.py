@@ -537,7 +537,7 @@ def calibrate(data, wheel: Wheel, soil: Soil, load: float, params: Sequence[str]
     s2 = 2.0 * cost / dof
     a_p = jp.T @ jp
     eig = np.linalg.eigvalsh(a_p)
-    condition = float(eig[-1] / eig[0]) if eig[0] > 0 else math.inf
+    condition = float(eig[-1] / eig[0]) if eig[0] > eig[-1] * 1e-300 else math.inf
     if math.isfinite(condition) and condition < 1e14:
         cov = s2 * np.linalg.inv(a_p)
     else:
