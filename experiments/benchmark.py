@@ -3,14 +3,15 @@
 Measures, in one run (float64 throughout):
 
 * forward rate of `fw.sweep` on a slip x width x diameter grid (default 64^3 = 262,144 points),
-  after compilation, best of --repeats runs, for the "lyasko" and "equilibrium" sinkage models;
+  after compilation, best of --repeats runs, for the source's flexible wheel with the "lyasko"
+  and "equilibrium" sinkage models and for the Wong–Reece wheel (`fw.Model(contact="wong_reece")`);
 * the rate of the plain SciPy implementation (`experiments/scipy_model.py`: adaptive `quad`
   for every integral, `brentq` for every root) on a random sample of the same grid points,
   and the ratio of the two rates;
 * accuracy of the fast path against that adaptive reference on random points of the design
   box (D 0.4-2.0 m, B 0.1-0.8 m, lambda 0.3-1.0, load 100-20000 N, slip 0-0.95, n 0.5-1.5,
   phi 20-45 deg): largest error of drawbar pull (relative to the load), torque (relative to
-  load x radius) and sinkage (relative to itself), for both sinkage models;
+  load x radius) and sinkage (relative to itself), for both sinkage models and Wong–Reece;
 * cost of the gradient of drawbar pull with respect to (diameter, width, lam) on the same
   grid (static balance once per geometry, vmapped over slip; forward mode `jacfwd` with the
   three tangents, and reverse mode with one `vjp` per point plus one vjp of the static solve
@@ -99,6 +100,9 @@ sys.path.insert(0, str(HERE))
 import scipy_model  # noqa: E402
 
 SWEEP = getattr(fw, "sweep", None)
+#: The benchmarked models by name (the JSON keys).
+MODELS = {"lyasko": fw.Model(), "equilibrium": fw.Model(sinkage="equilibrium"),
+          "wong_reece": fw.Model(contact="wong_reece")}
 GEOMETRY_CHUNK = 64          # geometries per chunk in the gradient benchmark (x grid slips points)
 
 
@@ -142,7 +146,7 @@ def load_average():
 
 # ----------------------------------------------------------------------------- forward (sweep)
 def run_sweep(axes, load, model, nodes):
-    kwargs = dict(sinkage_model=model)
+    kwargs = dict(model=MODELS[model])
     if nodes is not None:
         kwargs["nodes"] = nodes
     return SWEEP(fw.REFERENCE_WHEEL, fw.JLU_M1, load, **axes, **kwargs)
@@ -160,8 +164,15 @@ def scipy_wheel(diameter, width):
     return dict(scipy_model.REFERENCE_WHEEL, diameter=float(diameter), width=float(width))
 
 
+def scipy_point(wheel, soil, load, slip, model):
+    """The SciPy reference of one benchmarked model (dict of outputs; ValueError where it has no solution)."""
+    if model == "wong_reece":
+        return scipy_model.wong_reece(wheel, soil, load, slip)
+    return scipy_model.traction(wheel, soil, load, slip, model)
+
+
 def bench_scipy(args, axes, sweep_result, model="lyasko", points=None):
-    """Rate of `scipy_model.traction` on `points` (default --scipy-points) random points of the grid."""
+    """Rate of the SciPy reference on `points` (default --scipy-points) random points of the grid."""
     rng = np.random.default_rng(args.seed)
     shape = tuple(len(v) for v in axes.values())
     flat = rng.choice(math.prod(shape), size=min(points or args.scipy_points, math.prod(shape)), replace=False)
@@ -171,7 +182,7 @@ def bench_scipy(args, axes, sweep_result, model="lyasko", points=None):
     for s, b, d, idx in zip(slips, widths, diameters, zip(*index)):
         t0 = time.perf_counter()
         try:
-            ref = scipy_model.traction(scipy_wheel(d, b), scipy_model.JLU_M1, args.load, float(s), model)
+            ref = scipy_point(scipy_wheel(d, b), scipy_model.JLU_M1, args.load, float(s), model)
         except ValueError:
             ref = None
             rejected += 1
@@ -197,7 +208,7 @@ def bench_accuracy(args, model):
     wheel = fw.Wheel(diameter=jnp.asarray(pts["diameter"]), width=jnp.asarray(pts["width"]), lam=jnp.asarray(pts["lam"]))
     soil = fw.JLU_M1.replace(n=jnp.asarray(pts["n"]), phi=jnp.asarray(pts["phi"]))
     kwargs = {} if args.nodes is None else dict(nodes=args.nodes)
-    fast = fw.traction(wheel, soil, jnp.asarray(pts["load"]), jnp.asarray(pts["slip"]), sinkage_model=model,
+    fast = fw.traction(wheel, soil, jnp.asarray(pts["load"]), jnp.asarray(pts["slip"]), model=MODELS[model],
                        check=False, **kwargs)
     worst = dict(drawbar_pull=0.0, torque=0.0, sinkage=0.0)
     valid = rejected = disagree = 0
@@ -207,7 +218,7 @@ def bench_accuracy(args, model):
         s = dict(scipy_model.JLU_M1, n=pts["n"][i], phi=pts["phi"][i])
         t0 = time.perf_counter()
         try:
-            ref = scipy_model.traction(w, s, pts["load"][i], pts["slip"][i], model)
+            ref = scipy_point(w, s, pts["load"][i], pts["slip"][i], model)
         except ValueError:
             ref = None
         seconds += time.perf_counter() - t0
@@ -241,7 +252,7 @@ def _grid_functions(slips, load, nodes):
         diameter, width, lam = params[0], params[1], params[2]
         wheel = base.replace(diameter=diameter, width=width, lam=lam)
         static = solve_static(wheel, soil, load, **kwargs)
-        traction = jax.vmap(lambda i: traction_from_static(static, wheel, soil, load, i, "lyasko", **kwargs))(slips)
+        traction = jax.vmap(lambda i: traction_from_static(static, wheel, soil, load, i, fw.Model(), **kwargs))(slips)
         return jnp.where(traction.status == 0, traction.drawbar_pull, 0.0)
 
     float_fields = [f.name for f in dataclasses.fields(fw.StaticState) if f.name not in ("status", "steps")]
@@ -264,7 +275,7 @@ def _grid_functions(slips, load, nodes):
         def one(slip):
             def drawbar(floats, p):
                 state = fw.StaticState(**floats, status=static.status, steps=static.steps)
-                tr = traction_from_static(state, wheel_of(p), soil, load, slip, "lyasko", **kwargs)
+                tr = traction_from_static(state, wheel_of(p), soil, load, slip, fw.Model(), **kwargs)
                 return tr.drawbar_pull, tr.status
 
             # Invalid points are masked after the reverse pass (their gradients are finite
@@ -367,6 +378,12 @@ def table(res) -> str:
         ("forward, fw.sweep lyasko", f"{fwd['rate_per_s']:,.0f} evaluations/s ({fwd['points']:,} points in {fwd['best_s']:.3f} s)",
          f">= {TARGETS['forward_rate']:,}", mark(fwd["rate_per_s"] >= TARGETS["forward_rate"])),
         ("forward, fw.sweep equilibrium", f"{eq['rate_per_s']:,.0f} evaluations/s ({eq['best_s']:.3f} s)", "", ""),
+    ]
+    if "wong_reece" in res["forward"]:
+        wr = res["forward"]["wong_reece"]
+        rows.append(("forward, fw.sweep wong_reece", f"{wr['rate_per_s']:,.0f} evaluations/s ({wr['best_s']:.3f} s)",
+                     f">= {TARGETS['forward_rate']:,}", mark(wr["rate_per_s"] >= TARGETS["forward_rate"])))
+    rows += [
         ("SciPy quad + brentq (lyasko)", f"{sp['rate_per_s']:,.1f} evaluations/s ({sp['points']} points)", "", ""),
         ("speed-up over SciPy", f"{res['speedup_vs_scipy']:,.0f}x", f">= {TARGETS['scipy_ratio']}x",
          mark(res["speedup_vs_scipy"] >= TARGETS["scipy_ratio"])),
@@ -376,6 +393,12 @@ def table(res) -> str:
         rows += [
             ("SciPy quad + brentq (equilibrium)", f"{spe['rate_per_s']:,.1f} evaluations/s ({spe['points']} points)", "", ""),
             ("speed-up over SciPy, equilibrium", f"{res['speedup_vs_scipy_equilibrium']:,.0f}x", "", ""),
+        ]
+    if "scipy_wong_reece" in res:
+        spw = res["scipy_wong_reece"]
+        rows += [
+            ("SciPy quad + brentq (wong_reece)", f"{spw['rate_per_s']:,.1f} evaluations/s ({spw['points']} points)", "", ""),
+            ("speed-up over SciPy, wong_reece", f"{res['speedup_vs_scipy_wong_reece']:,.0f}x", "", ""),
         ]
     for model, a in acc.items():
         e = a["max_error"]
@@ -418,7 +441,7 @@ def main(args):
     print(f"benchmark: grid {args.grid}^3, {len(jax.devices())} device(s), nodes {res['config']['nodes']}, "
           f"commit {res['config']['commit']}", flush=True)
     res["forward"], sweeps = {}, {}
-    for model in ("lyasko", "equilibrium"):
+    for model in MODELS:
         res["forward"][model], sweeps[model] = bench_forward(args, axes, model)
         print(f"  sweep {model}: {res['forward'][model]['rate_per_s']:,.0f}/s", flush=True)
     res["scipy"] = bench_scipy(args, axes, sweeps["lyasko"])
@@ -430,7 +453,12 @@ def main(args):
     res["speedup_vs_scipy_equilibrium"] = (res["forward"]["equilibrium"]["rate_per_s"]
                                            / res["scipy_equilibrium"]["rate_per_s"])
     print(f"  scipy equilibrium: {res['scipy_equilibrium']['rate_per_s']:,.1f}/s", flush=True)
-    res["accuracy"] = {model: bench_accuracy(args, model) for model in ("lyasko", "equilibrium")}
+    res["scipy_wong_reece"] = bench_scipy(args, axes, sweeps["wong_reece"], model="wong_reece",
+                                          points=max(5, args.scipy_points // 2))
+    res["speedup_vs_scipy_wong_reece"] = (res["forward"]["wong_reece"]["rate_per_s"]
+                                          / res["scipy_wong_reece"]["rate_per_s"])
+    print(f"  scipy wong_reece: {res['scipy_wong_reece']['rate_per_s']:,.1f}/s", flush=True)
+    res["accuracy"] = {model: bench_accuracy(args, model) for model in MODELS}
     print("  accuracy: done", flush=True)
     res["gradient"] = bench_gradient(args, axes)
     print("  gradient: done", flush=True)

@@ -44,6 +44,7 @@ def increasing_root(
     atol: float | None = None,
     ftol: float | None = None,
     start_at_upper: bool = False,
+    check_upper: bool = True,
     max_steps: int = 64,
 ) -> tuple[Float[Array, ""], RootInfo]:
     """Root x* in (lower, upper] of a residual that is negative at `lower` and positive at `upper`.
@@ -64,6 +65,11 @@ def increasing_root(
         start_at_upper: start the iteration at `upper` instead of `guess` (static). The
             first Newton evaluation then doubles as the bracket check, which saves one
             residual evaluation (and its compiled kernels) when upper is a good start.
+        check_upper: evaluate F(upper) before iterating (static, default). With False the
+            bracket is decided from the iterates instead (a root was found where some iterate
+            had F >= 0 or the Newton step fell below the tolerance; without a root the
+            bisection runs up to `upper` with F < 0): one residual evaluation less when the
+            guess is good and a root usually exists.
         max_steps: iteration cap (static).
 
     Returns:
@@ -82,16 +88,19 @@ def increasing_root(
         width = upper - lower
         if start_at_upper:
             x0, bracketed = upper, jnp.ones(jnp.shape(upper), bool)      # decided at the first step
-        else:
+        elif check_upper:
             bracketed = f(upper) >= 0
+            x0 = jnp.clip(x0, lower + 1e-6 * width, upper)
+        else:
+            bracketed = jnp.ones(jnp.shape(upper), bool)                 # decided from the iterates
             x0 = jnp.clip(x0, lower + 1e-6 * width, upper)
 
         def cond(state):
-            x, lo, hi, steps, done, bracketed = state
+            x, lo, hi, steps, done, bracketed, found = state
             return (~done) & (steps < max_steps)
 
         def body(state):
-            x, lo, hi, steps, done, bracketed = state
+            x, lo, hi, steps, done, bracketed, found = state
             fx, dfx = jax.jvp(f, (x,), (jnp.ones_like(x),))
             if start_at_upper:
                 bracketed = jnp.where(steps == 0, fx >= 0, bracketed)
@@ -106,10 +115,13 @@ def increasing_root(
             x_new = jnp.where(ok | small, newton, 0.5 * (lo + hi))
             done = (fx == 0) | small | (hi - lo <= jnp.maximum(tol * jnp.abs(hi), abs_tol)) | ~bracketed
             x_new = jnp.where(fx == 0, x, x_new)
-            return x_new, lo, hi, steps + 1, done, bracketed
+            found = found | (fx >= 0) | small
+            return x_new, lo, hi, steps + 1, done, bracketed, found
 
-        state = (x0, lower, upper, jnp.zeros((), jnp.int32), ~bracketed, bracketed)
-        x, _, _, steps, done, bracketed = jax.lax.while_loop(cond, body, state)
+        state = (x0, lower, upper, jnp.zeros((), jnp.int32), ~bracketed, bracketed, jnp.zeros_like(bracketed))
+        x, _, _, steps, done, bracketed, found = jax.lax.while_loop(cond, body, state)
+        if not (start_at_upper or check_upper):
+            bracketed = found
         x = jnp.where(bracketed, x, upper)
         # Auxiliary outputs travel as floats: custom_root's JVP rule gives aux a float tangent.
         aux = jnp.stack([bracketed.astype(dtype), (done & bracketed).astype(dtype), steps.astype(dtype)])
