@@ -39,7 +39,7 @@ from flexwheel_jax import validation as fv  # noqa: E402
 
 DEFAULT_DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "single_wheel_tests.csv"
 #: Families calibrated in the cross-validation (the others are reported as predictions only).
-CALIBRATED = ("wong_reece", "wong_reece + lugs")
+CALIBRATED = ("source rigid equilibrium, no R_b/F_p", "wong_reece", "wong_reece + lugs")
 PANELS = ("drawbar_pull", "sinkage", "torque")
 
 
@@ -139,8 +139,10 @@ def main(argv=None) -> int:
     if not args.quick:
         models = {name: prediction.models[name] for name in CALIBRATED}
         calibrated = fw.cross_validate(tests, models)
-        print(f"\nCalibrated per soil ({', '.join(fv.CALIBRATION_PARAMETERS['wong_reece'])}) on half of each "
-              "wheel's slips, predicted on the other half (two-fold cross-validation):")
+        fitted = "; ".join(f"{contact}: {', '.join(names)}" for contact, names in fv.CALIBRATION_PARAMETERS.items()
+                           if any(m.contact == contact for m in models.values()))
+        print(f"\nCalibrated per soil ({fitted}) on half of each wheel's slips, predicted on the other half "
+              "(two-fold cross-validation):")
         print(calibrated.table())
         reports.append(calibrated)
     best = prediction.best()

@@ -111,6 +111,10 @@ def predict(args) -> int:
         jax.config.update("jax_enable_x64", True)
     import jax.numpy as jnp
 
+    from .cache import enable_compilation_cache
+
+    enable_compilation_cache()          # $FLEXWHEEL_CACHE_DIR moves it, =off disables it
+
     import flexwheel_jax as fw
 
     soil = fw.JLU_M1.replace(gravity=args.gravity)

@@ -124,11 +124,18 @@ def script_parser(description: str, epilog: str | None = None, *, out_help: str 
                   quick_help: str = QUICK_HELP) -> argparse.ArgumentParser:
     """An argument parser with the options every experiment script shares: --out and --quick.
 
+    Building it also switches on the persistent compilation cache of the scripts
+    (`flexwheel_jax.cache`; ``FLEXWHEEL_CACHE_DIR=off`` disables it), so a second run of a
+    study loads its compiled kernels instead of compiling them again.
+
     Args:
         description, epilog: shown by --help (the epilog verbatim, e.g. the module docstring).
         out_help: help text of --out (the output directory, default `DEFAULT_OUT`).
         quick_help: help text of --quick, saying what the smoke-test run makes smaller.
     """
+    from .cache import enable_compilation_cache
+
+    enable_compilation_cache()
     parser = argparse.ArgumentParser(description=description, epilog=epilog,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help=out_help)

@@ -193,8 +193,9 @@ def _percent(x: float) -> str:
 
 def _format_table(heads: Sequence[str], body: Sequence[Sequence[str]], markdown: bool) -> str:
     if markdown:
-        lines = ["| " + " | ".join(heads) + " |", "|" + "|".join("---" for _ in heads) + "|"]
-        return "\n".join(lines + ["| " + " | ".join(row) + " |" for row in body])
+        cell = lambda text: text.replace("|", "\\|")
+        lines = ["| " + " | ".join(map(cell, heads)) + " |", "|" + "|".join("---" for _ in heads) + "|"]
+        return "\n".join(lines + ["| " + " | ".join(map(cell, row)) + " |" for row in body])
     widths = [max(len(h), *(len(row[i]) for row in body)) for i, h in enumerate(heads)]
     fmt = lambda row: "  ".join(c.ljust(widths[i]) if i < 2 else c.rjust(widths[i]) for i, c in enumerate(row))
     return "\n".join([fmt(heads), fmt(["-" * w for w in widths])] + [fmt(row) for row in body])

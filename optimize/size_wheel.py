@@ -3,8 +3,9 @@
     python optimize/size_wheel.py [PROBLEM.toml] [--json OUT.json] [--plot OUT.png] [--starts N]
 
 Without PROBLEM it runs optimize/problems/pressurized_rover.toml (a 6-wheel, 10,000 kg
-pressurized rover on the Moon). Prints the problem, a progress bar, the result table and
-the timings (compilation separately), and writes the result as JSON and a figure: the
+pressurized rover on the Moon). Prints the problem, a progress bar, the result table, the
+optimum's drawbar pull, sinkage and torque under every model family (the model-form spread)
+and the timings (compilation separately), and writes the result as JSON and a figure: the
 objective over the diameter-width plane at the optimum's lambda, with the limit contours,
 the infeasible region, the optimum and the optimiser's path. Outputs default to
 optimize/out/<problem>.json and .png. Exit status: 0 for a feasible result, 1 when the
@@ -45,6 +46,9 @@ def main(argv=None) -> int:
     import jax
 
     jax.config.update("jax_enable_x64", True)
+    from flexwheel_jax.cache import enable_compilation_cache
+
+    enable_compilation_cache()          # warm runs load the compiled kernels ($FLEXWHEEL_CACHE_DIR, =off)
     import flexwheel_jax.design as fwd
 
     try:
@@ -68,7 +72,12 @@ def main(argv=None) -> int:
     solve_seconds = time.perf_counter() - started
     print(result.table())
     print()
+    spread = fwd.model_spread(problem, result.design)
+    print("The optimum under every model family (model-form spread; docs/validation.md):")
+    print(fwd.spread_table(spread))
+    print()
     result.to_json(json_path)
+    _add_to_json(json_path, model_spread=spread)
     print(f"wrote {json_path}")
 
     plot_seconds = 0.0
@@ -80,6 +89,15 @@ def main(argv=None) -> int:
     print(f"timings: compile {compile_seconds:.1f} s, optimise {solve_seconds:.2f} s (after compilation), "
           f"figure {plot_seconds:.1f} s ({args.grid}x{args.grid} evaluations)")
     return 0 if result.feasible else 1
+
+
+def _add_to_json(path: Path, **entries) -> None:
+    """Add top-level entries to a written result JSON."""
+    import json
+
+    payload = json.loads(path.read_text())
+    payload.update(entries)
+    path.write_text(json.dumps(payload, indent=2, allow_nan=False) + "\n")
 
 
 def draw(problem, result, path: Path, grid: int = 41, options=None) -> None:

@@ -18,3 +18,12 @@ for extra in (ROOT / "experiments", ROOT / "tests"):
         sys.path.insert(0, str(extra))
 
 os.environ.setdefault("MPLBACKEND", "Agg")
+
+# One persistent compilation cache for the test process and the scripts it starts
+# (flexwheel_jax.cache): a kernel compiled once in the run is loaded, not compiled again,
+# by every later process that needs it. Under .pytest_cache (ignored by git); a fresh clone
+# starts empty. FLEXWHEEL_CACHE_DIR=off disables it.
+os.environ.setdefault("FLEXWHEEL_CACHE_DIR", str(ROOT / ".pytest_cache" / "xla"))
+from flexwheel_jax.cache import enable_compilation_cache  # noqa: E402
+
+enable_compilation_cache()

@@ -22,6 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+import flexwheel_jax as fw
 import flexwheel_jax.design as fwd
 from flexwheel_jax.design.evaluate import design_quantities, prepare
 
@@ -383,6 +384,28 @@ def test_size_wheel_script(smoke_process):
     assert data["objective"] == pytest.approx(np.mean(data["per_slip"]["drawbar_pull"]), rel=1e-12)
     assert data["wheel_mass"] <= 30.0 * (1 + 1e-6)
     assert (out / "smoke.png").stat().st_size > 10_000
+    spread = data["model_spread"]
+    assert [r["model"] for r in spread[1:]] == list(fwd.SPREAD_MODELS)
+    assert spread[0]["model"].startswith("(problem) flexible, equilibrium")
+    assert spread[0]["drawbar_pull"] == pytest.approx(data["objective"], rel=1e-9)
+    assert "model-form spread" in stdout and "wong_reece" in stdout
+
+
+def test_a_problem_under_wong_reece_with_lugs(tmp_path):
+    """[model] in the problem file: the optimum is the Wong–Reece wheel's, at its own limits."""
+    path = tmp_path / "wong_reece.toml"
+    path.write_text(BASE.replace("[limits]", '[wheel]\nlug_height = 0.01\n[model]\ncontact = "wong_reece"\n'
+                                 'tread = "lugs"\na0 = 0.45\n[limits]\nsinkage = 0.08\n'))
+    problem = fwd.load_problem(path)
+    assert problem.model == fw.Model(contact="wong_reece", tread="lugs", a0=0.45)
+    result = fwd.optimize(problem, fwd.Options(starts=2))
+    assert result.feasible
+    wheel = problem.wheel.replace(diameter=result.diameter, width=result.width, lam=result.lam)
+    point = fw.traction(wheel, problem.soil, problem.load, 0.2, model=problem.model)
+    assert result.drawbar_pull == pytest.approx(float(point.drawbar_pull), rel=1e-10)
+    assert result.sinkage <= 0.08 * (1 + 1e-6)
+    assert "wong_reece + lugs" in result.table()
+    assert json.loads(result.to_json())["problem"]["model"]["contact"] == "wong_reece"
 
 
 def test_size_wheel_script_bad_file(tmp_path):

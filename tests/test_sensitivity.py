@@ -20,17 +20,20 @@ LOAD, SLIP = 4000.0, 0.2
 
 
 @functools.lru_cache(maxsize=None)
-def _traction(name, value, slip):
+def _traction(name, value, slip, model=fw.Model()):
     wheel, soil, load = WHEEL, SOIL, LOAD
     if name in sens.WHEEL_FIELDS:
         wheel = wheel.replace(**{name: value})
     elif name in sens.SOIL_FIELDS:
         soil = soil.replace(**{name: value})
+    elif name in sens.MODEL_FIELDS:
+        model = model.replace(**{name: value})
     elif name == "load":
         load = value
     else:
+        assert name == "slip", name
         slip = value
-    return fw.traction(wheel, soil, load, slip)
+    return fw.traction(wheel, soil, load, slip, model=model)
 
 
 def evaluate(name, value, quantity, slip=SLIP):
@@ -53,11 +56,26 @@ def test_parameter_vector_covers_every_float_input(reference):
     for j, name in enumerate(sens.PARAMETERS):
         expected = {"load": LOAD, "slip": SLIP}.get(name)
         if expected is None:
-            expected = getattr(WHEEL if name in sens.WHEEL_FIELDS else SOIL, name)
+            owner = WHEEL if name in sens.WHEEL_FIELDS else SOIL if name in sens.SOIL_FIELDS else fw.Model()
+            expected = getattr(owner, name)
         assert float(reference.parameter[j]) == pytest.approx(float(expected), rel=1e-15)
     tr = fw.traction(WHEEL, SOIL, LOAD, SLIP)
     for k, q in enumerate(reference.quantities):
         assert float(reference.value[k]) == pytest.approx(float(getattr(tr, q)), rel=1e-12)
+
+
+def test_wong_reece_coefficients_have_elasticities():
+    """The model coefficients are parameters like any other: under Wong–Reece with lugs they matter."""
+    model = fw.Model(contact="wong_reece", tread="lugs")
+    wheel = WHEEL.replace(lug_height=0.01)
+    point = sens.elasticities(wheel, SOIL, LOAD, SLIP, model=model)
+    for name in ("a0", "a1", "lug_effect"):
+        x0 = float(getattr(model, name))
+        fd = central_difference(lambda v: float(fw.traction(wheel, SOIL, LOAD, SLIP,
+                                                             model=model.replace(**{name: v})).drawbar_pull),
+                                x0, rel_step=1e-4)
+        assert float(point.get("drawbar_pull", name, "derivative")) == pytest.approx(fd, rel=1e-6), name
+        assert fd != 0.0
 
 
 @pytest.mark.parametrize("name", sens.PARAMETERS)

@@ -91,7 +91,7 @@ def test_axis_order_follows_keywords(grid_result, reordered_chunked):
 
 def test_chunking_gives_the_same_result(grid_result, reordered_chunked):
     axes = dict(diameter=GRID["diameter"], slip=GRID["slip"], width=GRID["width"])
-    plan = _prepare(fw.REFERENCE_WHEEL, fw.JLU_M1, LOAD, axes, "lyasko", fw.DEFAULT_NODES, 5,
+    plan = _prepare(fw.REFERENCE_WHEEL, fw.JLU_M1, LOAD, axes, fw.Model(), fw.DEFAULT_NODES, 5,
                                  True).plan
     assert plan.chunk == 5 and plan.per_device == 40          # 8 chunks, 4 padding points
     assert plan.static_chunk <= 5 < plan.geometries_per_device
@@ -178,7 +178,7 @@ SHARDED = textwrap.dedent("""
     sw = importlib.import_module("flexwheel_jax.sweep")  # the module (fw.sweep is the function)
     grid = dict(slip=np.linspace(0.0, 0.7, 4), width=np.array([0.2, 0.3, 0.45]),
                 diameter=np.array([0.8, 1.0, 1.3]))
-    prepared = sw._prepare(fw.REFERENCE_WHEEL, fw.JLU_M1, 4000.0, grid, "lyasko", fw.DEFAULT_NODES, None, True)
+    prepared = sw._prepare(fw.REFERENCE_WHEEL, fw.JLU_M1, 4000.0, grid, fw.Model(), fw.DEFAULT_NODES, None, True)
     flat = sw._run(prepared).drawbar_pull
     result = sw.sweep(fw.REFERENCE_WHEEL, fw.JLU_M1, 4000.0, **grid)
     np.savez(sys.argv[1], **{name: getattr(result, name) for name in sw.TRACTION_FIELDS})

@@ -7,7 +7,8 @@
 
 Modules: `problem` (problem dataclass, TOML schema), `mass` (wheel mass model),
 `evaluate` (objective and limits from `fw.traction_point`, batched grids), `optimizer`
-(augmented Lagrangian over optax L-BFGS, multi-start), `report` (result, JSON, table).
+(augmented Lagrangian over optax L-BFGS, multi-start), `report` (result, JSON, table),
+`spread` (the optimum under every model family).
 Float64 is recommended: enable it with ``jax.config.update("jax_enable_x64", True)``.
 """
 
@@ -16,6 +17,7 @@ from .optimizer import Options, evaluate_designs, optimize, start_points, warm_u
 from .problem import (LIMIT_UNITS, LIMITS, OBJECTIVE_UNITS, OBJECTIVES, VARIABLES, Problem, ProblemError,
                       load_problem, problem_from_dict)
 from .report import DesignResult
+from .spread import SPREAD_MODELS, model_spread, spread_table
 
 __all__ = [
     "DEFAULT_MASS_MODEL",
@@ -27,12 +29,15 @@ __all__ = [
     "OBJECTIVE_UNITS",
     "Options",
     "Problem",
+    "SPREAD_MODELS",
     "ProblemError",
     "VARIABLES",
     "evaluate_designs",
     "load_problem",
+    "model_spread",
     "optimize",
     "problem_from_dict",
+    "spread_table",
     "start_points",
     "warm_up",
     "wheel_mass",

@@ -1,0 +1,59 @@
+"""The persistent XLA compilation cache of the scripts and the command line.
+
+A second run of a script then loads its compiled kernels from disk instead of compiling them
+again. The library never turns this on by itself (importing `flexwheel_jax` changes no JAX
+setting); `flexwheel predict`, `optimize/size_wheel.py` and the `experiments/` scripts call
+`enable_compilation_cache()` before their first computation.
+
+Where: ``$FLEXWHEEL_CACHE_DIR`` if set, else ``$XDG_CACHE_HOME/flexwheel_jax/xla`` (default
+``~/.cache/flexwheel_jax/xla``). ``FLEXWHEEL_CACHE_DIR=off`` (or ``0``, ``none``, ``false``, or
+empty) disables it. The cache holds compiled XLA executables keyed by the computation, the
+JAX version and the machine: it never changes results, and deleting the directory is always
+safe (the next run compiles again).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+__all__ = ["ENVIRONMENT_VARIABLE", "cache_directory", "enable_compilation_cache"]
+
+#: The environment variable that moves (a path) or disables (off/0/none/false/empty) the cache.
+ENVIRONMENT_VARIABLE = "FLEXWHEEL_CACHE_DIR"
+_OFF = {"", "0", "off", "none", "false", "no"}
+
+
+def cache_directory() -> Path | None:
+    """The cache directory the scripts use, or None when `FLEXWHEEL_CACHE_DIR` disables it."""
+    value = os.environ.get(ENVIRONMENT_VARIABLE)
+    if value is not None:
+        return None if value.strip().lower() in _OFF else Path(value).expanduser()
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "flexwheel_jax" / "xla"
+
+
+def enable_compilation_cache(min_compile_seconds: float = 0.5) -> Path | None:
+    """Switch JAX's persistent compilation cache on in `cache_directory()` (None: left off).
+
+    Kernels that compiled in under `min_compile_seconds` are not stored (they are cheaper to
+    compile than to read). A directory that cannot be created leaves the cache off with a
+    warning; it never stops the script.
+    """
+    import warnings
+
+    import jax
+
+    path = cache_directory()
+    if path is None:
+        return None
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        warnings.warn(f"compilation cache disabled: cannot create {path} ({error}); "
+                      f"set {ENVIRONMENT_VARIABLE} to a writable directory or to 'off'", stacklevel=2)
+        return None
+    jax.config.update("jax_compilation_cache_dir", str(path))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", float(min_compile_seconds))
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    return path

@@ -1,0 +1,62 @@
+"""Model-form spread of a design: the same wheel under every model family.
+
+The optimum of a sizing problem is found under the problem's `Model`. How much of it is the
+model's form rather than the wheel? `model_spread` evaluates the design (D, B, lam) at the
+problem's load, soil and design slips under each family of `SPREAD_MODELS` and reports its
+drawbar pull, sinkage and torque, so a designer sees the spread before trusting one number
+(docs/validation.md).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..model import Model
+from ..traction import traction
+from .problem import Problem
+
+__all__ = ["SPREAD_MODELS", "model_spread", "spread_table"]
+
+#: The families a design is re-evaluated under, by label.
+SPREAD_MODELS: dict[str, Model] = {
+    "source flexible, lyasko": Model(),
+    "source flexible, equilibrium": Model(sinkage="equilibrium"),
+    "source rigid": Model(contact="rigid"),
+    "source rigid, no R_b/F_p": Model(contact="rigid", bulldozing="none", tread="none"),
+    "wong_reece": Model(contact="wong_reece"),
+    "wong_reece + source R_b": Model(contact="wong_reece", bulldozing="source"),
+}
+
+
+def model_spread(problem: Problem, design, models: dict[str, Model] | None = None) -> list[dict]:
+    """Drawbar pull (N), sinkage (m), torque (N·m) of `design` = (D m, B m, lam) under each model.
+
+    Values are means over the problem's design slips (sinkage and torque: the largest, as the
+    limits read them); `valid` is False where a model cannot represent some slip (its values
+    are then None). The problem's own model comes first, labelled "(problem)".
+    """
+    models = dict(SPREAD_MODELS if models is None else models)
+    rows = [("(problem) " + problem.model.label, problem.model)] + list(models.items())
+    diameter, width, lam = (float(v) for v in design)
+    wheel = problem.wheel.replace(diameter=diameter, width=width, lam=lam)
+    slips = np.asarray(problem.slips, float)
+    out = []
+    for label, model in rows:
+        tr = traction(wheel, problem.soil, problem.load, slips, model=model, check=False)
+        valid = bool(np.all(np.asarray(tr.status) == 0))
+        pick = lambda x, reduce: float(reduce(np.asarray(x))) if valid else None
+        out.append(dict(model=label, choices=model.choices(), valid=valid,
+                        drawbar_pull=pick(tr.drawbar_pull, np.mean), sinkage=pick(tr.sinkage, np.max),
+                        torque=pick(tr.torque, np.max), bulldozing_resistance=pick(tr.bulldozing_resistance, np.mean)))
+    return out
+
+
+def spread_table(rows: list[dict]) -> str:
+    """The spread as a text table (DP N, sinkage mm, torque N·m, R_b N)."""
+    heads = ["model", "DP [N]", "sinkage [mm]", "torque [N·m]", "R_b [N]"]
+    cells = [[r["model"]] + ([f"{r['drawbar_pull']:.1f}", f"{1e3 * r['sinkage']:.1f}", f"{r['torque']:.0f}",
+                              f"{r['bulldozing_resistance']:.0f}"] if r["valid"] else ["not representable", "", "", ""])
+             for r in rows]
+    widths = [max(len(h), *(len(c[i]) for c in cells)) for i, h in enumerate(heads)]
+    line = lambda c: "  ".join(x.ljust(widths[0]) if i == 0 else x.rjust(widths[i]) for i, x in enumerate(c))
+    return "\n".join([line(heads)] + [line(c) for c in cells])
