@@ -71,11 +71,16 @@ def test_traction_matches_adaptive_reference(sinkage_model, rigid):
         case[0]["rigid"] = rigid
     model = fw.Model(contact="rigid" if rigid else "flexible", sinkage=sinkage_model)
     result = fw.traction(*batched(cases), model=model, check=False)
+    assert_matches_reference(result, cases, lambda case: scipy_model.traction(*case[:4], sinkage_model=sinkage_model))
+
+
+def assert_matches_reference(result, cases, reference_of):
+    """Every case within TOLERANCE of `reference_of(case)`; a case the reference rejects (ValueError) is flagged."""
     valid = 0
-    worst = {}
-    for index, (wheel, soil, load, slip) in enumerate(cases):
+    for index, case in enumerate(cases):
+        wheel, load = case[0], case[2]
         try:
-            reference = scipy_model.traction(wheel, soil, load, slip, sinkage_model=sinkage_model)
+            reference = reference_of(case)
         except ValueError:
             assert int(result.status[index]) != 0, f"case {index}: reference rejects it, model calls it valid"
             continue
@@ -83,7 +88,6 @@ def test_traction_matches_adaptive_reference(sinkage_model, rigid):
         valid += 1
         values = {name: float(getattr(result, name)[index]) for name in FORCES + SELF_RELATIVE + ("torque",)}
         for name, err in errors(values, reference, load, 0.5 * wheel["diameter"]).items():
-            worst[name] = max(worst.get(name, 0.0), err)
             assert err < TOLERANCE, (index, name, values[name], reference[name], err)
     assert valid >= 20, f"only {valid} valid cases"
 
@@ -132,21 +136,13 @@ def test_wong_reece_matches_adaptive_reference(lugs):
     wheel, soil, load, slip = batched([c[:4] for c in cases])
     coefficients = {k: jnp.asarray([c[4][k] for c in cases]) for k in ("a0", "a1", "lug_effect")}
     result = fw.traction(wheel, soil, load, slip, model=model.replace(**coefficients), check=False)
-    valid = 0
-    for index, (w, s, w_load, w_slip, m) in enumerate(cases):
-        try:
-            reference = scipy_model.wong_reece(w, s, w_load, w_slip, a0=m["a0"], a1=m["a1"],
-                                               bulldozing=lugs, tread=False,
-                                               lug_effect=m["lug_effect"] if lugs else 0.0)
-        except ValueError:
-            assert int(result.status[index]) != 0, f"case {index}: reference rejects it, model calls it valid"
-            continue
-        assert int(result.status[index]) == 0, (index, fw.status.describe(int(result.status[index])))
-        valid += 1
-        values = {name: float(getattr(result, name)[index]) for name in FORCES + SELF_RELATIVE + ("torque",)}
-        for name, err in errors(values, reference, w_load, 0.5 * w["diameter"]).items():
-            assert err < TOLERANCE, (index, name, values[name], reference[name], err)
-    assert valid >= 20, f"only {valid} valid cases"
+
+    def reference_of(case):
+        w, s, w_load, w_slip, m = case
+        return scipy_model.wong_reece(w, s, w_load, w_slip, a0=m["a0"], a1=m["a1"], bulldozing=lugs, tread=False,
+                                      lug_effect=m["lug_effect"] if lugs else 0.0)
+
+    assert_matches_reference(result, cases, reference_of)
 
 
 def test_reference_wheel_values():
