@@ -145,16 +145,16 @@ def load_average():
 
 
 # ----------------------------------------------------------------------------- forward (sweep)
-def run_sweep(axes, load, model, nodes):
-    kwargs = dict(model=MODELS[model])
+def run_sweep(axes, load, model, nodes, gradients=()):
+    kwargs = dict(model=MODELS[model], gradients=gradients)
     if nodes is not None:
         kwargs["nodes"] = nodes
     return SWEEP(fw.REFERENCE_WHEEL, fw.JLU_M1, load, **axes, **kwargs)
 
 
-def bench_forward(args, axes, model):
+def bench_forward(args, axes, model, gradients=()):
     points = math.prod(len(v) for v in axes.values())
-    first, best, result = best_of(lambda: run_sweep(axes, args.load, model, args.nodes), args.repeats)
+    first, best, result = best_of(lambda: run_sweep(axes, args.load, model, args.nodes, gradients), args.repeats)
     return dict(points=points, first_call_s=first, best_s=best, rate_per_s=points / best,
                 compile_s=max(first - best, 0.0), valid_fraction=float(np.mean(result.valid))), result
 
@@ -405,6 +405,12 @@ def table(res) -> str:
         rows.append((f"max error vs SciPy, {model}",
                      f"DP {e['drawbar_pull']:.1e}, T {e['torque']:.1e}, z {e['sinkage']:.1e} ({a['valid']} valid points)",
                      f"<= {TARGETS['accuracy']:.0e}", mark(max(e.values()) <= TARGETS["accuracy"])))
+    if "gradient_sweep" in res:
+        gs = res["gradient_sweep"]
+        rows.append(("fw.sweep(gradients=(D, B, lam))",
+                     f"{gs['cost_vs_forward']:.2f}x forward ({gs['rate_per_s']:,.0f} points/s, every output and its 3 "
+                     f"derivatives; compile {gs['compile_s']:.1f} s)", f"<= {TARGETS['gradient_cost']:.0f}x",
+                     mark(gs["cost_vs_forward"] <= TARGETS["gradient_cost"])))
     rows += [
         ("gradient d DP/d(D, B, lam)",
          f"{g['cost_vs_forward']:.2f}x forward ({grad['best_mode']}; {g['rate_per_s']:,.0f} gradients/s; "
@@ -444,6 +450,9 @@ def main(args):
     for model in MODELS:
         res["forward"][model], sweeps[model] = bench_forward(args, axes, model)
         print(f"  sweep {model}: {res['forward'][model]['rate_per_s']:,.0f}/s", flush=True)
+    res["gradient_sweep"], _ = bench_forward(args, axes, "lyasko", gradients=("diameter", "width", "lam"))
+    res["gradient_sweep"]["cost_vs_forward"] = res["gradient_sweep"]["best_s"] / res["forward"]["lyasko"]["best_s"]
+    print(f"  gradient sweep (D, B, lam): {res['gradient_sweep']['cost_vs_forward']:.2f}x forward", flush=True)
     res["scipy"] = bench_scipy(args, axes, sweeps["lyasko"])
     res["speedup_vs_scipy"] = res["forward"]["lyasko"]["rate_per_s"] / res["scipy"]["rate_per_s"]
     print(f"  scipy lyasko: {res['scipy']['rate_per_s']:,.1f}/s", flush=True)

@@ -22,6 +22,8 @@ Writes into --out (default experiments/out/):
     width_diameter_curves.png  families of curves: each quantity vs width (one curve per
                                diameter) and vs diameter (one curve per width)
     width_diameter_maps.png    filled contour maps of the four quantities over (B, D)
+    width_diameter_gradients.png  maps of d DP/d B and d DP/d D (N/m) from the same sweep
+                               (`sweep(..., gradients=("width", "diameter"))`, exact derivatives)
     width_diameter.csv         every (slip, width, diameter) point: all Traction fields, SI units
     width_diameter_trends.txt  the trend report printed below
 
@@ -186,7 +188,15 @@ def write_figures(result, design_slip: float, args, out):
                        getattr(result, quantity)[design], valid, title=fp.QUANTITIES[quantity].title)
     fig.suptitle(f"Width x diameter maps: {tag}")
     maps = fp.save_figure(fig, out / "width_diameter_maps.png")
-    return curves, maps
+
+    fig, axes = fp.figure(1, 2, (12, 4.8))
+    for ax, axis in zip(axes.ravel(), ("width", "diameter")):
+        fp.contour_map(ax, "width", widths, "diameter", diameters, f"drawbar_pull_per_{axis}",
+                       result.gradients["drawbar_pull"][axis][design], valid, cmap="coolwarm",
+                       title=f"d DP / d {'B' if axis == 'width' else 'D'}: where more {axis} pays")
+    fig.suptitle(f"Drawbar-pull gradients: {tag}")
+    gradients = fp.save_figure(fig, out / "width_diameter_gradients.png")
+    return curves, maps, gradients
 
 
 def main(argv=None):
@@ -198,17 +208,17 @@ def main(argv=None):
     result = sweep(wheel, soil, args.load, model=fp.model_from_args(args),
                    slip=slips,
                    width=np.linspace(*args.width, args.points[0]),
-                   diameter=np.linspace(*args.diameter, args.points[1]))
+                   diameter=np.linspace(*args.diameter, args.points[1]), gradients=("width", "diameter"))
     out = fp.output_dir(args.out)
     columns = {fp.column_name(k): v for k, v in result.columns().items()}
     axes = [fp.column_name(k) for k in result.axis_names]
     csv_path = fp.write_csv(out / "width_diameter.csv", columns, valid=result.valid.ravel(), keep=axes)
-    curves, maps = write_figures(result, args.slip, args, out)
+    curves, maps, gradients = write_figures(result, args.slip, args, out)
     report = trend_report(result, args.slip, args)
     report_path = out / "width_diameter_trends.txt"
     report_path.write_text(report + "\n")
     print(report)
-    for path in (csv_path, curves, maps, report_path):
+    for path in (csv_path, curves, maps, gradients, report_path):
         print(f"wrote {path}")
     print(f"done in {time.perf_counter() - start:.1f} s")
     return 0

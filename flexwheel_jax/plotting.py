@@ -71,6 +71,9 @@ QUANTITIES: dict[str, Quantity] = {
     "torque": Quantity("Driving torque T", "N·m", "Nm"),
     "vertical_force": Quantity("Vertical force F_z", "N", "N"),
     "status": Quantity("Status flags", "-", "flags"),
+    # Gradients (sweep(..., gradients=...))
+    "drawbar_pull_per_width": Quantity("d DP / d B", "N/m", "N/m"),
+    "drawbar_pull_per_diameter": Quantity("d DP / d D", "N/m", "N/m"),
     # Inputs
     "slip": Quantity("Slip ratio i", "-", "-"),
     "load": Quantity("Load W", "N", "N"),

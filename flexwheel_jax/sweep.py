@@ -90,10 +90,10 @@ from .model import MODEL_FIELDS, MODEL_RANGES, Model, as_model
 from .params import (JLU_M1, OPERATING_RANGES, REFERENCE_WHEEL, SOIL_RANGES, WHEEL_RANGES, Soil, Wheel,
                      canonicalize, slip_in_range, validate_inputs)
 from .quadrature import DEFAULT_NODES
-from .static import solve_static
+from .static import StaticState, solve_static
 from .traction import Traction, traction_from_static
 
-__all__ = ["Sweep", "sweep", "AXIS_NAMES", "TRACTION_FIELDS", "DEFAULT_CHUNK_SIZE", "ITERATION_BATCH",
+__all__ = ["Sweep", "sweep", "AXIS_NAMES", "TRACTION_FIELDS", "GRADIENT_FIELDS", "DEFAULT_CHUNK_SIZE", "ITERATION_BATCH",
            "SingleDeviceWarning"]
 
 WHEEL_FIELDS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(Wheel))
@@ -115,6 +115,8 @@ ITERATION_BATCH = {"cpu": 128, "default": None}
 def _by_platform(table: dict, platform: str):
     return table.get(platform, table["default"])
 TRACTION_FIELDS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(Traction))
+#: The float outputs of `Traction`, the quantities `sweep(..., gradients=...)` differentiates.
+GRADIENT_FIELDS: tuple[str, ...] = tuple(name for name in TRACTION_FIELDS if name != "status")
 _MESH_AXIS = "points"
 
 
@@ -130,6 +132,10 @@ class Sweep:
             fields, model coefficients, load, and slip when it was fixed).
         model: the `Model` (its static choices; coefficients that were fixed are in `fixed`).
         device_count: the number of devices the points were split over.
+        gradients: with `sweep(..., gradients=names)`, {quantity: {name: array}}: the derivative
+            of every float `Traction` field with respect to each named input on the grid, e.g.
+            ``result.gradients["drawbar_pull"]["width"]`` (N/m), the shape of the grid; else {}.
+            Invalid points hold finite placeholders (mask with `valid`).
 
     Every `Traction` field is also an attribute (`result.drawbar_pull`, `result.sinkage`,
     `result.status`, ...), as is `valid` (status == 0).
@@ -140,6 +146,7 @@ class Sweep:
     fixed: dict[str, float]
     model: Model
     device_count: int
+    gradients: dict[str, dict[str, np.ndarray]] = dataclasses.field(default_factory=dict)
 
     @property
     def axis_names(self) -> tuple[str, ...]:
@@ -203,6 +210,7 @@ class _Plan:
     per_device: int                   # points per device (padded)
     static_chunk: int                 # geometries per static batch (divides geometries_per_device)
     geometries_per_device: int        # static solves per device (padded)
+    gradients: tuple[str, ...] = ()   # inputs to differentiate with respect to
 
     @property
     def geometry_count(self) -> int:
@@ -240,36 +248,19 @@ def _safe_fixed(base: dict) -> dict:
 
 
 def _device_block(plan: _Plan, base: dict, geometry_values: tuple, slip_values):
-    """Per-device work: the block of `plan.per_device` consecutive flat points of this device."""
+    """Per-device work: the block of `plan.per_device` consecutive flat points of this device.
+
+    Returns the block's `Traction`, and with `plan.gradients` also {quantity: (points, k)} of
+    the derivatives of every float output with respect to the k named inputs.
+    """
     start = jax.lax.axis_index(_MESH_AXIS).astype(jnp.int32) * plan.per_device
-    slip_count, geometry_count = plan.slip_count, plan.geometry_count
-
-    # Stage 1: static balance for the geometries this block touches.
-    first = start // slip_count
-    geometry = jnp.minimum(first + jnp.arange(plan.geometries_per_device, dtype=jnp.int32),
-                           geometry_count - 1)
-    indices, rest = [], geometry
-    for length in reversed(plan.geometry_shape):
-        indices.append(rest % length)
-        rest = rest // length
-    indices = indices[::-1]
-    inputs = {name: values[index] for name, values, index in zip(plan.geometry_axes, geometry_values, indices)}
-
-    def static_point(item):
-        _, x = item  # the geometry index rides along so the map has something to scan over
-        v = {**base, **x}
-        wheel = Wheel(**{f: v[f] for f in WHEEL_FIELDS})
-        soil = Soil(**{f: v[f] for f in SOIL_FIELDS})
-        model = plan.model.replace(**{f: v[f] for f in MODEL_FIELDS})
-        wheel, soil, load, _, model, ok = canonicalize(wheel, soil, v["load"], model=model)
-        return wheel, soil, load, model, solve_static(wheel, soil, load, model, plan.nodes), ok
-
-    states = jax.lax.map(static_point, (geometry, inputs), batch_size=plan.static_chunk)
+    first = start // plan.slip_count
+    states = _static_stage(plan, base, geometry_values, first)
 
     # Stage 2: traction at every (geometry, slip) point of the block.
     point = jnp.minimum(start + jnp.arange(plan.per_device, dtype=jnp.int32), plan.point_count - 1)
-    local_geometry = point // slip_count - first
-    slip_index = point % slip_count
+    local_geometry = point // plan.slip_count - first
+    slip_index = point % plan.slip_count
 
     # Inputs that are not swept enter the traction stage unbatched (the same scalar for every
     # point), so per-point work that depends only on them -- the quadrature weights of the
@@ -280,19 +271,106 @@ def _device_block(plan: _Plan, base: dict, geometry_values: tuple, slip_values):
 
     def traction_point(x):
         g, s = x
-        wheel, soil, load, model, static, ok = jax.tree_util.tree_map(lambda a: a[g], states)
-        wheel = wheel.replace(**{f: fixed[f] for f in WHEEL_FIELDS if f in fixed})
-        soil = soil.replace(**{f: fixed[f] for f in SOIL_FIELDS if f in fixed})
-        model = model.replace(**{f: fixed[f] for f in MODEL_FIELDS if f in fixed})
-        load = fixed.get("load", load)
+        wheel, soil, load, model, static, ok, static_tangents = jax.tree_util.tree_map(lambda a: a[g], states)
+        inputs = dict(zip(WHEEL_FIELDS, (getattr(wheel, f) for f in WHEEL_FIELDS)))
+        inputs |= {f: getattr(soil, f) for f in SOIL_FIELDS} | {f: getattr(model, f) for f in MODEL_FIELDS}
+        inputs |= {"load": load} | fixed
         slip = slip_values[s]
         ok = ok & slip_in_range(slip, model)
-        slip = jnp.where(ok, slip, jnp.asarray(0.2, slip.dtype))
-        result = traction_from_static(static, wheel, soil, load, slip, model, plan.nodes)
+        inputs["slip"] = jnp.where(ok, slip, jnp.asarray(0.2, slip.dtype))
         flag = jnp.where(ok, 0, st.INVALID_INPUT).astype(jnp.int32)
-        return dataclasses.replace(result, status=result.status | flag)
+
+        def run(static_floats, values):
+            v = {**inputs, **dict(zip(plan.gradients, values))}
+            state = dataclasses.replace(static, **static_floats)
+            result = traction_from_static(state, Wheel(**{f: v[f] for f in WHEEL_FIELDS}),
+                                          Soil(**{f: v[f] for f in SOIL_FIELDS}), v["load"], v["slip"],
+                                          model.replace(**{f: v[f] for f in MODEL_FIELDS}), plan.nodes)
+            return dataclasses.replace(result, status=result.status | flag)
+
+        floats = {f: getattr(static, f) for f in _STATIC_FLOATS}
+        values = tuple(inputs[name] for name in plan.gradients)
+        if not plan.gradients:
+            return run(floats, values)
+        return _with_tangents(run, floats, values, static_tangents)
 
     return jax.lax.map(traction_point, (local_geometry, slip_index), batch_size=plan.chunk)
+
+
+#: The float fields of a `StaticState` (the ones that carry derivatives).
+_STATIC_FLOATS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(StaticState)
+                                        if f.name not in ("status", "steps"))
+
+
+def _static_stage(plan: _Plan, base: dict, geometry_values: tuple, first):
+    """Stage 1: the static balance of every geometry the block touches (and, with gradients, its
+    derivatives with respect to the named inputs, one forward-mode pass of k tangents per geometry)."""
+    geometry = jnp.minimum(first + jnp.arange(plan.geometries_per_device, dtype=jnp.int32),
+                           plan.geometry_count - 1)
+    indices, rest = [], geometry
+    for length in reversed(plan.geometry_shape):
+        indices.append(rest % length)
+        rest = rest // length
+    indices = indices[::-1]
+    inputs = {name: values[index] for name, values, index in zip(plan.geometry_axes, geometry_values, indices)}
+    # The slip does not enter the static balance: its static tangent is zero.
+    static_names = tuple(name for name in plan.gradients if name != "slip")
+
+    def solve(v):
+        wheel = Wheel(**{f: v[f] for f in WHEEL_FIELDS})
+        soil = Soil(**{f: v[f] for f in SOIL_FIELDS})
+        model = plan.model.replace(**{f: v[f] for f in MODEL_FIELDS})
+        wheel, soil, load, _, model, ok = canonicalize(wheel, soil, v["load"], model=model)
+        return wheel, soil, load, model, solve_static(wheel, soil, load, model, plan.nodes), ok
+
+    def static_point(item):
+        _, x = item  # the geometry index rides along so the map has something to scan over
+        v = {**base, **x}
+        out = solve(v)
+        if not plan.gradients:
+            return (*out, ())
+
+        def floats(values):
+            state = solve({**v, **dict(zip(static_names, values))})[4]
+            return {f: getattr(state, f) for f in _STATIC_FLOATS}
+
+        jacobian = jax.jacfwd(floats)(tuple(v[name] for name in static_names)) if static_names else {}
+        zero = jnp.zeros_like(out[4].sinkage)
+        tangents = {f: jnp.stack([jacobian[f][static_names.index(name)] if name != "slip" else zero
+                                  for name in plan.gradients]) for f in _STATIC_FLOATS}
+        return (*out, tangents)
+
+    return jax.lax.map(static_point, (geometry, inputs), batch_size=plan.static_chunk)
+
+
+def _with_tangents(run, floats: dict, values: tuple, static_tangents: dict):
+    """(Traction, {quantity: (k,)}): `run(floats, values)` and its derivatives with respect to each
+    of the k `values`, through the static state too (`static_tangents[field][j]` = d field / d value_j).
+
+    The k tangents are pushed through one `jax.jvp` under `vmap`: the primal computation does not
+    depend on the tangent, so it is done once.
+    """
+    k = len(values)
+    dtype = jnp.result_type(*values)
+    basis = jnp.eye(k, dtype=dtype)
+
+    def one(static_dot, unit):
+        primal, tangent = jax.jvp(lambda a, b: _floats_of(run(a, b)), (floats, values),
+                                  (static_dot, tuple(unit[j] for j in range(k))))
+        return primal, tangent
+
+    primal, tangents = jax.vmap(one, in_axes=({f: 0 for f in floats}, 0))(static_tangents, basis)
+    primal = jax.tree_util.tree_map(lambda x: x[0], primal)
+    result = Traction(**{name: primal[name] for name in GRADIENT_FIELDS},
+                      status=primal["status"].astype(jnp.int32))
+    return result, {name: tangents[name] for name in GRADIENT_FIELDS}
+
+
+def _floats_of(result: Traction) -> dict:
+    """The float fields of a `Traction`, with the status riding along as a float (zero tangent)."""
+    out = {name: getattr(result, name) for name in GRADIENT_FIELDS}
+    out["status"] = jax.lax.stop_gradient(result.status.astype(result.drawbar_pull.dtype))
+    return out
 
 
 @functools.lru_cache(maxsize=64)
@@ -365,9 +443,21 @@ class _Prepared:
     fixed: dict[str, float]
 
 
+def _check_gradients(gradients) -> tuple[str, ...]:
+    names = (gradients,) if isinstance(gradients, str) else tuple(gradients)
+    unknown = [name for name in names if name not in AXIS_NAMES]
+    if unknown:
+        raise ValueError(f"sweep: gradients with respect to {', '.join(map(repr, unknown))}: not an input; "
+                         f"valid names are {', '.join(AXIS_NAMES)}")
+    if len(set(names)) != len(names):
+        raise ValueError(f"sweep: gradients {names} name an input twice")
+    return names
+
+
 def _prepare(wheel: Wheel, soil: Soil, load, axes: dict, model: Model, nodes: int,
-             chunk_size: int | None, check: bool) -> _Prepared:
+             chunk_size: int | None, check: bool, gradients: tuple[str, ...] = ()) -> _Prepared:
     """Validate the call eagerly and build the plan and the device inputs."""
+    gradients = _check_gradients(gradients)
     if not isinstance(wheel, Wheel) or not isinstance(soil, Soil):
         raise ValueError("sweep(wheel, soil, load, ...): wheel must be a Wheel and soil a Soil")
     unknown = [name for name in axes if name not in AXIS_NAMES]
@@ -437,7 +527,7 @@ def _prepare(wheel: Wheel, soil: Soil, load, axes: dict, model: Model, nodes: in
     static_batch, static_count = _split(min(geometry_count, (per_device - 1) // slip_count + 2),
                                         iteration)
     plan = _Plan(geometry_axes=geometry_axes, geometry_shape=geometry_shape, slip_count=slip_count,
-                 model=static_model, nodes=int(nodes),
+                 model=static_model, nodes=int(nodes), gradients=gradients,
                  chunk=batch, per_device=per_device, static_chunk=static_batch,
                  geometries_per_device=static_count)
     mesh = _mesh(devices)
@@ -450,8 +540,9 @@ def _prepare(wheel: Wheel, soil: Soil, load, axes: dict, model: Model, nodes: in
     return _Prepared(plan=plan, mesh=mesh, args=args, swept=swept, fixed=fixed)
 
 
-def _run(prepared: _Prepared) -> Traction:
-    """The flat, padded device outputs (leaves of shape (devices * per_device,), sharded)."""
+def _run(prepared: _Prepared):
+    """The flat, padded device outputs (leaves of shape (devices * per_device, ...), sharded): a
+    `Traction`, or (Traction, {quantity: (points, k)}) with gradients."""
     return _compiled(prepared.plan, prepared.mesh)(*prepared.args)
 
 
@@ -479,7 +570,7 @@ def single_device_hint(points: int, devices: int, platform: str, cores: int | No
 
 def sweep(wheel: Wheel, soil: Soil, load: ArrayLike | None = None, /, *,
           model: Model | None = None, nodes: int = DEFAULT_NODES,
-          chunk_size: int | None = None, check: bool = True, **axes: ArrayLike) -> Sweep:
+          chunk_size: int | None = None, check: bool = True, gradients=(), **axes: ArrayLike) -> Sweep:
     """Traction on the grid spanned by 1-D axes of Wheel/Soil fields, load and slip.
 
     Args:
@@ -496,6 +587,10 @@ def sweep(wheel: Wheel, soil: Soil, load: ArrayLike | None = None, /, *,
             use batches of at most `ITERATION_BATCH` = 128.
         check: raise `ValueError` for values outside their valid range (default); with
             False they are flagged per point with `status.INVALID_INPUT` instead.
+        gradients: names of inputs (any of `AXIS_NAMES`, swept or fixed) to differentiate every
+            output with respect to, e.g. ``("diameter", "width", "lam")``: `result.gradients`.
+            Forward mode, k tangents in one pass; the static balance and its derivatives are
+            computed once per geometry (implicit differentiation through every root).
         **axes: name=values. A 1-D array makes an axis (the keyword order is the axis
             order); a scalar fixes that input. Names: `AXIS_NAMES`. `slip` is required
             (an axis or a scalar).
@@ -515,7 +610,7 @@ def sweep(wheel: Wheel, soil: Soil, load: ArrayLike | None = None, /, *,
     """
     global _warned_single_device
     model = as_model(model)
-    prepared = _prepare(wheel, soil, load, axes, model, nodes, chunk_size, check)
+    prepared = _prepare(wheel, soil, load, axes, model, nodes, chunk_size, check, gradients)
     plan, swept = prepared.plan, prepared.swept
     hint = single_device_hint(plan.point_count, prepared.mesh.size, jax.default_backend(), os.cpu_count())
     if hint is not None and not _warned_single_device:
@@ -529,5 +624,11 @@ def sweep(wheel: Wheel, soil: Soil, load: ArrayLike | None = None, /, *,
         grid = _to_host(x)[: plan.point_count].reshape(internal_shape)
         return grid[..., 0] if slip_axis is None else np.ascontiguousarray(np.moveaxis(grid, -1, slip_axis))
 
+    grads = {}
+    if plan.gradients:
+        flat, tangents = flat
+        for quantity, values in tangents.items():
+            host = _to_host(values)
+            grads[quantity] = {name: to_grid(host[:, j]) for j, name in enumerate(plan.gradients)}
     return Sweep(traction=jax.tree_util.tree_map(to_grid, flat), axes=swept, fixed=prepared.fixed,
-                 model=plan.model, device_count=prepared.mesh.size)
+                 model=plan.model, device_count=prepared.mesh.size, gradients=grads)

@@ -26,7 +26,7 @@ SCRIPTS = {
     ),
     "width_diameter.py": dict(
         files=["width_diameter_curves.png", "width_diameter_maps.png", "width_diameter.csv",
-               "width_diameter_trends.txt"],
+               "width_diameter_trends.txt", "width_diameter_gradients.png"],
         columns=["slip", "width_m", "diameter_m", "sinkage_m", "compaction_resistance_N",
                  "bulldozing_resistance_N", "drawbar_pull_N", "status"],
         rows=4 * 6 * 5,

@@ -256,3 +256,39 @@ def test_large_single_device_sweep_warns_once(monkeypatch, grid_result):
     with warnings.catch_warnings():
         warnings.simplefilter("error", fw.SingleDeviceWarning)             # the second call is quiet
         sweep(fw.REFERENCE_WHEEL, fw.JLU_M1, LOAD, **GRID)
+
+
+@pytest.mark.parametrize("name", ["flexible-lyasko", "wong_reece-lugs"])
+def test_gradient_sweep_matches_the_pointwise_jacobian(name):
+    """result.gradients[q][p] on the grid equals d q / d p of `traction_point` (reverse mode, point by
+    point), for swept inputs, fixed inputs (phi, load) and the slip; invalid points flagged as usual."""
+    from model_fixtures import MODELS, OUTPUTS, jacobian_fn, reference_parameters
+
+    model = MODELS[name]
+    grid = dict(slip=np.array([0.05, 0.35]), width=np.array([0.25, 0.4]), diameter=np.array([0.9, 1.2]))
+    names = ("diameter", "width", "lam", "slip", "phi", "load", "a0")
+    params = reference_parameters(load=3000.0)
+    if name.startswith("wong_reece"):
+        params["lug_height"] = params["lug_height"] * 4.0
+    wheel = fw.REFERENCE_WHEEL.replace(lug_height=float(params["lug_height"]))
+    result = sweep(wheel, fw.JLU_M1, 3000.0, model=model, gradients=names, **grid)
+    assert set(result.gradients) == set(TRACTION_FIELDS) - {"status"}
+    assert all(result.gradients["torque"][n].shape == result.shape for n in names)
+    jacobian = jacobian_fn(model)
+    for index in [(0, 0, 0), (1, 1, 1), (0, 1, 0)]:
+        point = {**params, **{axis: jax.numpy.asarray(values[i])
+                              for (axis, values), i in zip(grid.items(), index)}}
+        expected = jacobian(point)
+        assert int(result.status[index]) == 0
+        for k, quantity in enumerate(OUTPUTS):
+            for n in names:
+                want = float(expected[n][k])
+                got = float(result.gradients[quantity][n][index])
+                assert got == pytest.approx(want, rel=1e-9, abs=1e-12 * max(abs(want), 1.0)), (quantity, n)
+
+
+def test_gradient_sweep_rejects_unknown_names():
+    with pytest.raises(ValueError, match="'radius': not an input"):
+        sweep(fw.REFERENCE_WHEEL, fw.JLU_M1, LOAD, gradients=("radius",), **GRID)
+    with pytest.raises(ValueError, match="name an input twice"):
+        sweep(fw.REFERENCE_WHEEL, fw.JLU_M1, LOAD, gradients=("width", "width"), **GRID)
