@@ -1,5 +1,8 @@
 """Scalar root finding with implicit differentiation, usable under `jit` and `vmap`.
 
+`refined_root` solves a cheaper approximation of the residual first and finishes with one
+Newton step of the full one (the Wong–Reece balance, the equilibrium sinkage).
+
 The forward solve is a bracketed, safeguarded Newton iteration (Newton steps that leave
 the bracket fall back to bisection; it stops when the Newton step falls to `rtol` of x). Derivatives never flow through the iterations:
 `jax.lax.custom_root` applies the implicit function theorem at the solution,
@@ -17,7 +20,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
-__all__ = ["RootInfo", "increasing_root"]
+__all__ = ["RootInfo", "increasing_root", "refined_root"]
 
 
 class RootInfo(NamedTuple):
@@ -132,6 +135,61 @@ def increasing_root(
         # Invalid lanes (no root) may have a zero slope: keep their tangents finite.
         safe = jnp.where(jnp.abs(slope) > 0, slope, 1.0)
         return y / safe
+
+    root, aux = jax.lax.custom_root(residual, guess, solve, tangent_solve, has_aux=True)
+    aux = jax.lax.stop_gradient(aux)
+    return root, RootInfo(bracketed=aux[0] > 0.5, converged=aux[1] > 0.5, steps=aux[2].astype(jnp.int32))
+
+
+def refined_root(
+    residual: Callable[[Array], Array],
+    coarse_residual: Callable[[Array], Array],
+    lower: Float[Array, ""],
+    upper: Float[Array, ""],
+    guess: Float[Array, ""],
+    *,
+    coarse_rtol: float = 0.0,
+    coarse_atol: float = 0.0,
+) -> tuple[Float[Array, ""], RootInfo]:
+    """Root of `residual` from the root of a cheaper `coarse_residual` and one Newton step.
+
+    `coarse_residual` approximates `residual` (the same equation on a coarser quadrature rule,
+    say); its root is found by `increasing_root` (bracket decided from the iterates), which stops
+    once the Newton step falls below max(coarse_rtol |x|, coarse_atol): with quadratic
+    convergence the accepted iterate is then exact to about the square of that. One Newton
+    step of `residual` from there removes the difference between the two roots (the coarse
+    rule's error) to second order. The derivative is the implicit-function one of
+    `residual`'s root (`jax.lax.custom_root`); the iterations are never differentiated.
+
+    Args:
+        residual, coarse_residual: increasing scalar functions, negative at `lower`.
+        lower, upper, guess: bracket and start (as for `increasing_root`).
+        coarse_rtol, coarse_atol: stopping step of the coarse iterations (relative, absolute).
+
+    Returns:
+        The root and a `RootInfo` of the coarse solve (bracketed, converged; steps of the
+        coarse iterations). Callers check the final residual where they need to (a coarse
+        residual too far from the fine one leaves it above its rounding level).
+    """
+    dtype = jnp.result_type(guess)
+    lower = jax.lax.stop_gradient(jnp.asarray(lower, dtype))
+    upper = jax.lax.stop_gradient(jnp.asarray(upper, dtype))
+    guess = jax.lax.stop_gradient(jnp.asarray(guess, dtype))
+    eps = float(jnp.finfo(dtype).eps)
+
+    def solve(f, x0):
+        x, info = increasing_root(coarse_residual, lower, upper, x0, rtol=max(coarse_rtol, 32 * eps),
+                                  atol=coarse_atol, check_upper=False)
+        x = jax.lax.stop_gradient(x)
+        fx, slope = jax.jvp(f, (x,), (jnp.ones_like(x),))
+        step = fx / jnp.where(slope > 0, slope, 1.0)
+        x = jnp.where(info.bracketed, jnp.clip(x - step, lower, upper), upper)
+        aux = jnp.stack([info.bracketed.astype(dtype), info.converged.astype(dtype), info.steps.astype(dtype)])
+        return x, aux
+
+    def tangent_solve(g, y):
+        slope = g(jnp.ones_like(y))
+        return y / jnp.where(jnp.abs(slope) > 0, slope, 1.0)
 
     root, aux = jax.lax.custom_root(residual, guess, solve, tangent_solve, has_aux=True)
     aux = jax.lax.stop_gradient(aux)

@@ -29,7 +29,7 @@ from .geometry import edge_from_height
 from .model import Model, as_model, contact_family
 from .params import Soil, Wheel, canonicalize, is_concrete, validate_inputs
 from .quadrature import DEFAULT_NODES
-from .roots import increasing_root
+from .roots import refined_root
 from .soil_mechanics import friction_terms, passive_factor, safe_power
 from .static import StaticState, broadcast_map, solve_static
 
@@ -206,6 +206,22 @@ class ContactForces(NamedTuple):
     status: Array
 
 
+#: Front-arc nodes of the coarse rule on which the equilibrium sinkage iterates (docs/performance.md).
+EQUILIBRIUM_COARSE_NODES = 12
+
+
+def equilibrium_start(static_sinkage, rebound, n):
+    """Start of the equilibrium sinkage iteration (m): z' = z_e (2 / (1 + rho^(n+1/2)))^(1/(n+1/2)).
+
+    At rest the two arcs of the static balance carry the load symmetrically; in motion the rear
+    arc reaches only rho z'. With small angles each arc carries ~ z^(n+1/2), so the front must
+    sink to that z' (shear lift and the flat section neglected: an overestimate by ~10 %).
+    """
+    power = n + 0.5
+    return static_sinkage * jnp.exp(jnp.log(2.0 / (1.0 + jnp.exp(power * jnp.log(jnp.maximum(rebound, 1e-6)))))
+                                    / power)
+
+
 def source_contact(static: StaticState, wheel: Wheel, soil: Soil, load, slip, model: Model,
                    nodes: int = DEFAULT_NODES) -> ContactForces:
     """The source's contact AB | BC | CD (flexible, or rigid with theta_c = 0) at one slip.
@@ -218,17 +234,24 @@ def source_contact(static: StaticState, wheel: Wheel, soil: Soil, load, slip, mo
     if model.sinkage == "lyasko":
         sinkage = lyasko_sinkage(static.sinkage, slip)
     else:
-        def residual(z):
+        coarse = _setup(static, wheel, soil, EQUILIBRIUM_COARSE_NODES)
+
+        def residual(z, setup=setup):
             return (_contact(static, wheel, soil, slip, z, setup)["vertical"] - load) / load
 
         upper = jnp.maximum(wheel.radius - static.deformation, 0.0)
-        guess = jnp.minimum(lyasko_sinkage(static.sinkage, slip), 0.9 * upper)
-        # The residual is relative to the load: |F| <= 16 eps is its rounding floor.
-        sinkage, info = increasing_root(residual, jnp.zeros_like(upper), upper, guess,
-                                        ftol=16.0 * float(jnp.finfo(jnp.result_type(upper)).eps))
-        flag = jnp.where(info.bracketed, 0, st.NO_DYNAMIC_EQUILIBRIUM)
-        flag |= jnp.where(info.converged | ~info.bracketed, 0, st.NOT_CONVERGED)
+        guess = jnp.minimum(equilibrium_start(static.sinkage, wheel.rebound, soil.n), 0.9 * upper)
+        # Newton on the coarse rule's residual until its step is below 1e-6 of z' (the next
+        # iterate is then exact to ~1e-12), then one step of the full rule's (`refined_root`).
+        sinkage, info = refined_root(residual, lambda z: residual(z, coarse), jnp.zeros_like(upper), upper, guess,
+                                     coarse_rtol=1e-6)
     forces = _contact(static, wheel, soil, slip, sinkage, setup)
+    if model.sinkage == "equilibrium":
+        # The final balance (relative to the load) says whether the refined root is the root.
+        tolerance = max(1e-10, 64.0 * float(jnp.finfo(jnp.result_type(load)).eps))
+        balanced = jnp.abs(forces["vertical"] / load - 1.0) <= tolerance
+        flag = jnp.where(info.bracketed, 0, st.NO_DYNAMIC_EQUILIBRIUM)
+        flag |= jnp.where((info.converged & balanced) | ~info.bracketed, 0, st.NOT_CONVERGED)
     entry = forces["entry"]
     flag |= jnp.where(entry.below_axle, 0, st.SOIL_ABOVE_AXLE)
     return ContactForces(

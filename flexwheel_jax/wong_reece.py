@@ -30,7 +30,7 @@ the Janosi factor are evaluated at each region's own angles.
 Vertical balance. theta_1 is the root of log(F_z(theta_1)/W) in log theta_1 on
 (e^-20 pi/2, pi/2], started from the rigid rim's static entry angle scaled to a front-only
 contact: bracketed Newton (`roots.increasing_root`) on the residual of a coarse rule (half the
-nodes), then one Newton step of the full rule's residual (`_balance`); the derivative is the
+nodes), then one Newton step of the full rule's residual (`roots.refined_root`); the derivative is the
 implicit one of the full residual's root (`jax.lax.custom_root`). No root on (0, pi/2]
 means the soil cannot carry the load below the axle: NO_DYNAMIC_EQUILIBRIUM; a final
 balance off by more than 1e-10 of the load (64 machine epsilons in float32) is NOT_CONVERGED.
@@ -40,7 +40,6 @@ from __future__ import annotations
 
 import math
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array
@@ -50,7 +49,7 @@ from .contact import _log_near_one, _points
 from .geometry import EdgeAngle, sin_small
 from .params import Soil, Wheel
 from .quadrature import DEFAULT_NODES, FRONT_GRADING, arc_rule
-from .roots import RootInfo, increasing_root
+from .roots import refined_root
 from .static import StaticState, rigid_balance
 from .soil_mechanics import positive_power, safe_power
 
@@ -162,38 +161,6 @@ def wong_reece_nodes(nodes: int) -> tuple[int, int]:
     return final, min(final, max(8, int(nodes) // 2))
 
 
-def _balance(residual, coarse_residual, log_upper, guess, dtype):
-    """log theta_1 with residual(log theta_1) = 0: the root of the coarse-rule residual, then one
-    Newton step of the full-rule residual (implicit derivative of the full residual's root).
-
-    The coarse root is within the coarse rule's error of the fine one (~1e-7 relative at 12
-    nodes), so one Newton step brings it to ~1e-14; the coarse iterations stop when their Newton
-    step falls below 1e-5 in log theta_1, where the next iterate is already exact to ~1e-10
-    (quadratic convergence): the fine step absorbs both. The flags come from the coarse
-    solve (bracket, convergence); `wong_reece_contact` also checks the final balance.
-    """
-    eps = float(jnp.finfo(dtype).eps)
-    lower = log_upper - _LOG_BRACKET
-
-    def solve(f, x0):
-        x, info = increasing_root(coarse_residual, lower, log_upper, x0, atol=max(1e-5, 1e3 * eps),
-                                  check_upper=False)
-        x = jax.lax.stop_gradient(x)
-        fx, slope = jax.jvp(f, (x,), (jnp.ones_like(x),))
-        step = fx / jnp.where(slope > 0, slope, 1.0)
-        x = jnp.where(info.bracketed, jnp.clip(x - step, lower, log_upper), log_upper)
-        aux = jnp.stack([info.bracketed.astype(dtype), info.converged.astype(dtype)])
-        return x, aux
-
-    def tangent_solve(g, y):
-        slope = g(jnp.ones_like(y))
-        return y / jnp.where(jnp.abs(slope) > 0, slope, 1.0)
-
-    root, aux = jax.lax.custom_root(residual, guess, solve, tangent_solve, has_aux=True)
-    aux = jax.lax.stop_gradient(aux)
-    return root, RootInfo(bracketed=aux[0] > 0.5, converged=aux[1] > 0.5, steps=jnp.zeros((), jnp.int32))
-
-
 def wong_reece_contact(static: StaticState, wheel: Wheel, soil: Soil, load, slip, model,
                        nodes: int = DEFAULT_NODES):
     """Contact forces of the Wong–Reece wheel at one slip (module docstring), a `traction.ContactForces`.
@@ -226,7 +193,10 @@ def wong_reece_contact(static: StaticState, wheel: Wheel, soil: Soil, load, slip
 
     log_upper = jnp.full_like(radius * load, math.log(_HALF_PI))
     guess = jnp.log(jnp.clip(start_angle(static.entry_angle, ratio, soil.n), 1e-6, _HALF_PI))
-    log_theta1, info = _balance(residual, lambda x: residual(x, coarse_rule), log_upper, guess, dtype)
+    # Coarse iterations stop at a 1e-5 log step (the next iterate is exact to ~1e-10); the full
+    # rule's Newton step absorbs that and the coarse rule's error (~1e-9 at 12 nodes).
+    log_theta1, info = refined_root(residual, lambda x: residual(x, coarse_rule), log_upper - _LOG_BRACKET,
+                                    log_upper, guess, coarse_atol=max(1e-5, 1e3 * float(jnp.finfo(dtype).eps)))
     theta1 = jnp.exp(log_theta1)
     s = sums(theta1)
     edge_cos, edge_sin, half_sin = _edge(theta1)
