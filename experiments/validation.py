@@ -101,6 +101,7 @@ def draw_curves(out: Path, tests, report, points: int) -> None:
 
 def draw_scatter(out: Path, tests, reports) -> None:
     observed = fv.measured(tests)
+    colors = {name: f"C{i}" for i, name in enumerate(reports[0].models)}     # one colour per model, every row
     fig, axes = fp.figure(len(reports), len(PANELS), (13.0, 4.2 * len(reports)))
     axes = np.atleast_2d(axes)
     for row, report in enumerate(reports):
@@ -109,7 +110,8 @@ def draw_scatter(out: Path, tests, reports) -> None:
             measured = fp.display(quantity, observed[quantity])
             for name, values in report.predictions.items():
                 valid = (values["status"] == 0) & np.isfinite(measured)
-                ax.plot(measured[valid], fp.display(quantity, values[quantity])[valid], "o", ms=4, label=name)
+                ax.plot(measured[valid], fp.display(quantity, values[quantity])[valid], "o", ms=4, label=name,
+                        color=colors.get(name))
             finite = measured[np.isfinite(measured)]
             span = [float(finite.min()), float(finite.max())]
             ax.plot(span, span, "k--", lw=0.8)
