@@ -385,7 +385,7 @@ def test_size_wheel_script(smoke_process):
     assert data["wheel_mass"] <= 30.0 * (1 + 1e-6)
     assert (out / "smoke.png").stat().st_size > 10_000
     spread = data["model_spread"]
-    assert [r["model"] for r in spread[1:]] == list(fwd.SPREAD_MODELS)
+    assert [r["model"] for r in spread[1:]] == [k for k, m in fwd.SPREAD_MODELS.items() if m != fw.Model(sinkage="equilibrium")]
     assert spread[0]["model"].startswith("(problem) flexible, equilibrium")
     assert spread[0]["drawbar_pull"] == pytest.approx(data["objective"], rel=1e-9)
     assert "model-form spread" in stdout and "wong_reece" in stdout

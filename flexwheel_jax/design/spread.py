@@ -24,7 +24,6 @@ SPREAD_MODELS: dict[str, Model] = {
     "source rigid": Model(contact="rigid"),
     "source rigid, no R_b/F_p": Model(contact="rigid", bulldozing="none", tread="none"),
     "wong_reece": Model(contact="wong_reece"),
-    "wong_reece + source R_b": Model(contact="wong_reece", bulldozing="source"),
 }
 
 
@@ -33,10 +32,12 @@ def model_spread(problem: Problem, design, models: dict[str, Model] | None = Non
 
     Values are means over the problem's design slips (sinkage and torque: the largest, as the
     limits read them); `valid` is False where a model cannot represent some slip (its values
-    are then None). The problem's own model comes first, labelled "(problem)".
+    are then None). The problem's own model comes first, labelled "(problem)"; a family equal
+    to it is not evaluated twice.
     """
     models = dict(SPREAD_MODELS if models is None else models)
-    rows = [("(problem) " + problem.model.label, problem.model)] + list(models.items())
+    rows = [("(problem) " + problem.model.label, problem.model)]
+    rows += [(label, model) for label, model in models.items() if model != problem.model]
     diameter, width, lam = (float(v) for v in design)
     wheel = problem.wheel.replace(diameter=diameter, width=width, lam=lam)
     slips = np.asarray(problem.slips, float)
