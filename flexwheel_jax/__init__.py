@@ -26,11 +26,18 @@ from .sensitivity import MonteCarloSummary, Sensitivity, elasticities, monte_car
 from .sweep import SingleDeviceWarning, Sweep, sweep
 from .measurements import MeasurementError, SingleWheelTests, read_single_wheel_tests
 from .validation import ValidationReport, cross_validate, validate
+from .vehicle import Condition, Gradeability, OperatingPoint, Vehicle, gradeability, operating_point
 
 __version__ = "0.1.0"
 
 __all__ = [
     "CalibrationResult",
+    "Condition",
+    "Gradeability",
+    "OperatingPoint",
+    "Vehicle",
+    "gradeability",
+    "operating_point",
     "MeasurementError",
     "SingleWheelTests",
     "ValidationReport",

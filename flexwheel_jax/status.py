@@ -10,7 +10,8 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = ["OK", "INVALID_INPUT", "NO_STATIC_EQUILIBRIUM", "SOIL_ABOVE_AXLE_STATIC",
-           "SOIL_ABOVE_AXLE", "NO_DYNAMIC_EQUILIBRIUM", "NOT_CONVERGED", "describe", "raise_for_status"]
+           "SOIL_ABOVE_AXLE", "NO_DYNAMIC_EQUILIBRIUM", "NOT_CONVERGED", "STALLED", "NO_DRIVE_NEEDED",
+           "LEVEL_GROUND_FAILS", "GRADE_LIMIT", "describe", "raise_for_status"]
 
 OK = 0
 INVALID_INPUT = 1
@@ -19,6 +20,11 @@ SOIL_ABOVE_AXLE_STATIC = 4
 SOIL_ABOVE_AXLE = 8
 NO_DYNAMIC_EQUILIBRIUM = 16
 NOT_CONVERGED = 32
+# Vehicle mechanics (`flexwheel_jax.vehicle`):
+STALLED = 64
+NO_DRIVE_NEEDED = 128
+LEVEL_GROUND_FAILS = 256
+GRADE_LIMIT = 512
 
 MESSAGES = {
     INVALID_INPUT: "an input is outside its valid range (eager calls name it)",
@@ -39,6 +45,12 @@ MESSAGES = {
         "cannot carry the load (equilibrium sinkage model)"
     ),
     NOT_CONVERGED: "the sinkage iteration did not converge within its step limit",
+    STALLED: ("stalled: the wheels cannot deliver the pull this condition needs at any slip up to "
+              "slip_max (drawbar pull < required pull)"),
+    NO_DRIVE_NEEDED: ("no drive needed: the drawbar pull at zero slip already meets the required pull, "
+                      "so the operating slip is 0"),
+    LEVEL_GROUND_FAILS: "not even level ground is climbed at the gradeability slip (drawbar pull <= 0)",
+    GRADE_LIMIT: "45 deg or more is climbed at the gradeability slip (the search's upper limit is reported)",
 }
 
 

@@ -1,0 +1,219 @@
+"""Vehicle mechanics over `traction`: operating slip, gradeability, energy per distance.
+
+A vehicle of mass m (kg) on N equal wheels, with a drive efficiency eta (motor and gearbox),
+on a soil whose gravity is g, in a condition (slope alpha, tow T_w). Per wheel:
+
+    normal load     W_alpha = m g cos(alpha) / N                                   (N)
+    required pull   F_alpha = (m g sin(alpha) + T_w) / N                           (N)
+    operating slip  i* = the smallest i in [0, slip_max] with DP(i; W_alpha) = F_alpha
+    gradeability    alpha_max = the smallest alpha in [0, 45 deg] with
+                    DP(i_g; m g cos(alpha)/N) = m g sin(alpha)/N     (the vehicle alone, no tow)
+    energy          e = N T(i*) / (r (1 - i*) eta)   (J/m; 1 Wh/km = 3.6 J/m)
+
+(wheel speed omega = v / (r (1 - i*)), traction power N T omega / eta.) Both roots are
+bracketed by scanning the residual on a grid (`SCAN_POINTS` slips or slopes) for its first
+sign change and then solved by `roots.increasing_root` on that interval; derivatives of the
+root and of everything evaluated there come from the implicit function theorem
+(`jax.lax.custom_root`), never from the iterations.
+
+Flags (bits of `flexwheel_jax.status`, per lane): STALLED (DP < F_alpha at every slip up to
+slip_max: the wheels cannot deliver the pull), NO_DRIVE_NEEDED (DP(0) >= F_alpha: i* = 0; the
+source's model gives DP(0) > 0 because its shear displacement is positive at zero slip, so
+on level ground without tow it has no positive operating slip, and its energy is then that
+of rolling at i = 0), LEVEL_GROUND_FAILS (gradeability: even alpha = 0 is not climbed at
+i_g), GRADE_LIMIT (45 deg is climbed: alpha_max is reported as 45 deg), plus every flag of
+the traction at the root.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, ArrayLike
+
+from . import status as st
+from .model import Model, as_model
+from .params import Soil, Wheel
+from .quadrature import DEFAULT_NODES
+from .roots import increasing_root
+from .traction import Traction, traction_point
+
+__all__ = ["Vehicle", "Condition", "OperatingPoint", "Gradeability", "SCAN_POINTS", "MAX_SLOPE",
+           "wheel_load", "required_pull", "operating_point", "gradeability", "energy_per_distance",
+           "JOULES_PER_METRE_PER_WH_PER_KM"]
+
+#: Grid points of the bracket scan (slip or slope).
+SCAN_POINTS = 24
+#: Largest slope of the gradeability search (rad): 45 deg.
+MAX_SLOPE = 0.25 * math.pi
+#: 1 Wh/km = 3600 J / 1000 m = 3.6 J/m.
+JOULES_PER_METRE_PER_WH_PER_KM = 3.6
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Vehicle:
+    """A rover: its mass, its number of driven wheels (which share the load equally), its drive efficiency.
+
+    Attributes:
+        mass: vehicle mass m (kg).
+        wheel_count: number of wheels N (static integer).
+        drive_efficiency: motor and gearbox efficiency eta in (0, 1] (-), for energy only.
+    """
+
+    mass: ArrayLike
+    wheel_count: int = dataclasses.field(default=6, metadata=dict(static=True))
+    drive_efficiency: ArrayLike = 1.0
+
+    def replace(self, **changes) -> "Vehicle":
+        return dataclasses.replace(self, **changes)
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Condition:
+    """An operating condition: slope alpha (rad, uphill > 0) and tow T_w (N, an extra drawbar load on the vehicle)."""
+
+    slope: ArrayLike = 0.0
+    tow: ArrayLike = 0.0
+
+    def replace(self, **changes) -> "Condition":
+        return dataclasses.replace(self, **changes)
+
+
+def wheel_load(vehicle: Vehicle, soil: Soil, slope) -> Array:
+    """W_alpha = m g cos(alpha) / N (N), the normal load per wheel on a slope alpha (rad)."""
+    return vehicle.mass * soil.gravity * jnp.cos(slope) / vehicle.wheel_count
+
+
+def required_pull(vehicle: Vehicle, soil: Soil, condition: Condition) -> Array:
+    """F_alpha = (m g sin(alpha) + T_w) / N (N), the drawbar pull each wheel must deliver."""
+    return (vehicle.mass * soil.gravity * jnp.sin(condition.slope) + condition.tow) / vehicle.wheel_count
+
+
+def energy_per_distance(vehicle: Vehicle, wheel: Wheel, torque, slip) -> Array:
+    """e = N T / (r (1 - i) eta) (J/m): traction energy per distance travelled."""
+    return vehicle.wheel_count * torque / (wheel.radius * (1.0 - slip) * vehicle.drive_efficiency)
+
+
+class OperatingPoint(NamedTuple):
+    """The operating point of a vehicle in a condition (arrays, SI units).
+
+    Attributes:
+        slip: operating slip i* (-). traction: the `Traction` of one wheel there.
+        load: W_alpha (N per wheel). required_pull: F_alpha (N per wheel).
+        energy: e (J/m); `energy / JOULES_PER_METRE_PER_WH_PER_KM` is in Wh/km.
+        status: flags (module docstring), 0 where the point is a regular root.
+    """
+
+    slip: Array
+    traction: Traction
+    load: Array
+    required_pull: Array
+    energy: Array
+    status: Array
+
+    @property
+    def valid(self) -> Array:
+        return self.status == 0
+
+
+class Gradeability(NamedTuple):
+    """The steepest slope the vehicle climbs at the gradeability slip (arrays).
+
+    Attributes:
+        slope: alpha_max (rad). traction: the `Traction` of one wheel there. status: flags.
+    """
+
+    slope: Array
+    traction: Traction
+    status: Array
+
+    @property
+    def valid(self) -> Array:
+        return self.status == 0
+
+
+def _scan_root(residual, grid: Array):
+    """Smallest root of an (eventually) increasing residual on [grid[0], grid[-1]] (implicit derivative).
+
+    The residual is evaluated on the grid; the first interval where it goes from < 0 to >= 0
+    brackets the root, which `increasing_root` then solves from the secant guess. Returns
+    (root, at_start, found, converged): at_start where residual(grid[0]) >= 0 (root = grid[0]),
+    found where some interval changes sign (else root = grid[-1]). Lanes without a bracket get
+    an empty one, so they take one solver step, not a bisection to nowhere.
+    """
+    values = jax.vmap(residual)(grid)
+    negative = values < 0
+    crossing = negative[:-1] & ~negative[1:]
+    at_start = ~negative[0]
+    found = jnp.any(crossing) & ~at_start
+    index = jnp.argmax(crossing)
+    lower, upper = grid[index], grid[index + 1]
+    low_value, high_value = values[index], values[index + 1]
+    guess = lower - low_value * (upper - lower) / jnp.where(found, high_value - low_value, 1.0)
+    upper = jnp.where(found, upper, lower)
+    root, info = increasing_root(residual, lower, upper, guess, check_upper=False)
+    root = jnp.where(at_start, grid[0], jnp.where(found, root, grid[-1]))
+    return root, at_start, found, info.converged
+
+
+def operating_point(wheel: Wheel, soil: Soil, vehicle: Vehicle, condition: Condition = Condition(),
+                    model: Model | None = None, slip_max: float = 0.95,
+                    nodes: int = DEFAULT_NODES) -> OperatingPoint:
+    """The operating slip i* and the traction there (module docstring; scalar, traceable, vmap it).
+
+    Args:
+        wheel, soil: the wheel and the soil (its gravity is the environment's).
+        vehicle: mass, wheel count, drive efficiency. condition: slope (rad) and tow (N).
+        model: the `Model` of the traction (default `Model()`).
+        slip_max: the largest slip searched (-), default 0.95.
+        nodes: quadrature setting, as in `traction`.
+    """
+    model = as_model(model)
+    load = wheel_load(vehicle, soil, condition.slope)
+    pull = required_pull(vehicle, soil, condition)
+    grid = jnp.linspace(0.0, slip_max, SCAN_POINTS, dtype=jnp.result_type(load))
+
+    def residual(slip):
+        return (traction_point(wheel, soil, load, slip, model, nodes).drawbar_pull - pull) / load
+
+    slip, at_start, found, converged = _scan_root(residual, grid)
+    result = traction_point(wheel, soil, load, slip, model, nodes)
+    flags = result.status
+    flags |= jnp.where(at_start, st.NO_DRIVE_NEEDED, 0)
+    flags |= jnp.where(at_start | found, 0, st.STALLED)
+    flags |= jnp.where(converged | at_start | ~found, 0, st.NOT_CONVERGED)
+    energy = energy_per_distance(vehicle, wheel, result.torque, slip)
+    return OperatingPoint(slip=slip, traction=result, load=load, required_pull=pull, energy=energy,
+                          status=flags.astype(jnp.int32))
+
+
+def gradeability(wheel: Wheel, soil: Soil, vehicle: Vehicle, model: Model | None = None,
+                 slip: ArrayLike = 0.4, nodes: int = DEFAULT_NODES) -> Gradeability:
+    """The steepest slope alpha_max in [0, 45 deg] the vehicle alone climbs at slip i_g (module docstring).
+
+    Args:
+        wheel, soil, vehicle, model, nodes: as in `operating_point`.
+        slip: the gradeability slip i_g (-), default 0.4.
+    """
+    model = as_model(model)
+    scale = vehicle.mass * soil.gravity / vehicle.wheel_count
+    grid = jnp.linspace(0.0, MAX_SLOPE, SCAN_POINTS, dtype=jnp.result_type(scale))
+
+    def residual(slope):  # increasing where the slope stops being climbable
+        load = wheel_load(vehicle, soil, slope)
+        pull = traction_point(wheel, soil, load, slip, model, nodes).drawbar_pull
+        return (scale * jnp.sin(slope) - pull) / scale
+
+    slope, at_start, found, converged = _scan_root(residual, grid)
+    result = traction_point(wheel, soil, wheel_load(vehicle, soil, slope), slip, model, nodes)
+    flags = result.status
+    flags |= jnp.where(at_start, st.LEVEL_GROUND_FAILS, 0)
+    flags |= jnp.where(at_start | found, 0, st.GRADE_LIMIT)
+    flags |= jnp.where(converged | at_start | ~found, 0, st.NOT_CONVERGED)
+    return Gradeability(slope=slope, traction=result, status=flags.astype(jnp.int32))

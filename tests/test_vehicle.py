@@ -1,0 +1,130 @@
+"""Vehicle mechanics (`flexwheel_jax.vehicle`): operating slip, gradeability, energy, flags, derivatives.
+
+Roots are checked against an independent search on the SciPy reference (a dense grid for the
+first sign change, then brentq), derivatives against central differences.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy.optimize import brentq
+
+import flexwheel_jax as fw
+import scipy_model
+from flexwheel_jax import status as st
+from flexwheel_jax import vehicle as fv
+from helpers import central_difference
+
+SOIL = fw.JLU_M1.replace(gravity=1.62)
+ROVER = fv.Vehicle(mass=10000.0, wheel_count=6, drive_efficiency=0.8)
+WHEEL = fw.Wheel(diameter=1.1, width=0.3, lam=0.9)
+MODELS = {"flexible": fw.Model(), "wong_reece": fw.Model(contact="wong_reece")}
+
+
+@functools.lru_cache(maxsize=None)
+def compiled(kind: str, name: str):
+    model = MODELS[name]
+    if kind == "operating":
+        return jax.jit(lambda w, s, v, c: fv.operating_point(w, s, v, c, model=model))
+    return jax.jit(lambda w, s, v: fv.gradeability(w, s, v, model=model))
+
+
+def reference_drawbar_pull(name, wheel, load, slip):
+    w = dict(scipy_model.REFERENCE_WHEEL, diameter=float(wheel.diameter), width=float(wheel.width),
+             lam=float(wheel.lam))
+    soil = dict(scipy_model.JLU_M1, gravity=float(SOIL.gravity))
+    if name == "wong_reece":
+        return scipy_model.wong_reece(w, soil, load, slip)["drawbar_pull"]
+    return scipy_model.traction(w, soil, load, slip)["drawbar_pull"]
+
+
+def first_root(f, lo, hi, points):
+    """The first sign change of f on a dense grid of [lo, hi], refined by brentq (None if none)."""
+    grid = np.linspace(lo, hi, points)
+    values = [f(x) for x in grid]
+    for a, b, fa, fb in zip(grid[:-1], grid[1:], values[:-1], values[1:]):
+        if fa < 0 <= fb:
+            return brentq(f, a, b, xtol=1e-14, rtol=1e-15)
+    return None
+
+
+@pytest.mark.parametrize("name", list(MODELS))
+@pytest.mark.parametrize("slope_deg", [10.0, 20.0])
+def test_operating_slip_matches_an_independent_root_search(name, slope_deg):
+    condition = fv.Condition(slope=math.radians(slope_deg), tow=100.0)
+    op = compiled("operating", name)(WHEEL, SOIL, ROVER, condition)
+    assert int(op.status) == 0, st.describe(int(op.status))
+    load = 10000.0 * 1.62 * math.cos(condition.slope) / 6
+    pull = (10000.0 * 1.62 * math.sin(condition.slope) + 100.0) / 6
+    assert float(op.load) == pytest.approx(load, rel=1e-14) and float(op.required_pull) == pytest.approx(pull, rel=1e-14)
+    expected = first_root(lambda i: reference_drawbar_pull(name, WHEEL, load, i) - pull, 0.0, 0.95, 96)
+    assert float(op.slip) == pytest.approx(expected, abs=1e-6)
+    assert float(op.traction.drawbar_pull) == pytest.approx(pull, rel=1e-9)
+    energy = 6 * float(op.traction.torque) / (0.55 * (1 - float(op.slip)) * 0.8)
+    assert float(op.energy) == pytest.approx(energy, rel=1e-12)
+
+
+@pytest.mark.parametrize("name", list(MODELS))
+def test_gradeability_matches_an_independent_root_search(name):
+    g = compiled("grade", name)(WHEEL, SOIL, ROVER)
+    assert int(g.status) == 0, st.describe(int(g.status))
+    weight = 10000.0 * 1.62 / 6
+
+    def residual(alpha):
+        return weight * math.sin(alpha) - reference_drawbar_pull(name, WHEEL, weight * math.cos(alpha), 0.4)
+
+    expected = first_root(residual, 0.0, math.pi / 4, 46)
+    assert float(g.slope) == pytest.approx(expected, abs=1e-6)
+
+
+def test_derivatives_of_the_roots_match_finite_differences():
+    condition = fv.Condition(slope=math.radians(15.0))
+    op = compiled("operating", "flexible")
+    grade = compiled("grade", "flexible")
+    for field in ("width", "diameter", "lam"):
+        x0 = float(getattr(WHEEL, field))
+        along = lambda v, f=field: WHEEL.replace(**{f: v})
+        d_slip = jax.grad(lambda v: op(along(v), SOIL, ROVER, condition).slip)(x0)
+        d_energy = jax.grad(lambda v: op(along(v), SOIL, ROVER, condition).energy)(x0)
+        d_grade = jax.grad(lambda v: grade(along(v), SOIL, ROVER).slope)(x0)
+        assert float(d_slip) == pytest.approx(
+            central_difference(lambda v: op(along(v), SOIL, ROVER, condition).slip, x0, 1e-4), rel=1e-6)
+        assert float(d_energy) == pytest.approx(
+            central_difference(lambda v: op(along(v), SOIL, ROVER, condition).energy, x0, 1e-4), rel=1e-6)
+        assert float(d_grade) == pytest.approx(
+            central_difference(lambda v: grade(along(v), SOIL, ROVER).slope, x0, 1e-4), rel=1e-6)
+    d_mass = jax.grad(lambda m: op(WHEEL, SOIL, ROVER.replace(mass=m), condition).slip)(10000.0)
+    assert float(d_mass) == pytest.approx(
+        central_difference(lambda m: op(WHEEL, SOIL, ROVER.replace(mass=m), condition).slip, 10000.0, 1e-4), rel=1e-6)
+
+
+def test_flags_say_what_the_model_cannot_do():
+    op = compiled("operating", "flexible")
+    stalled = op(WHEEL, SOIL, ROVER, fv.Condition(slope=math.radians(10.0), tow=50000.0))
+    assert int(stalled.status) & st.STALLED and np.isfinite(float(stalled.energy))
+    easy = compiled("operating", "wong_reece")(WHEEL, SOIL, ROVER, fv.Condition())
+    assert int(easy.status) == st.NO_DRIVE_NEEDED and float(easy.slip) == 0.0
+    # A light rover on a very cohesive soil under Wong–Reece (no bulldozing term) climbs 45 deg.
+    steep = compiled("grade", "wong_reece")(WHEEL, SOIL.replace(c=2e4), ROVER.replace(mass=1000.0))
+    assert int(steep.status) == st.GRADE_LIMIT and float(steep.slope) == pytest.approx(math.pi / 4)
+    # The same soil under the source's bulldozing term (it grows with cohesion) holds even level ground.
+    level = compiled("grade", "flexible")(WHEEL, SOIL.replace(c=2e5), ROVER.replace(mass=1000.0))
+    assert int(level.status) & st.LEVEL_GROUND_FAILS and float(level.slope) == 0.0
+    for sentence in (st.MESSAGES[st.STALLED], st.MESSAGES[st.NO_DRIVE_NEEDED]):
+        assert sentence in " ".join(st.describe(st.STALLED | st.NO_DRIVE_NEEDED))
+
+
+def test_conditions_batch_under_vmap():
+    op = compiled("operating", "flexible")
+    slopes = jnp.radians(jnp.array([5.0, 12.0, 18.0]))
+    batched = jax.vmap(lambda a: op(WHEEL, SOIL, ROVER, fv.Condition(slope=a)))(slopes)
+    for k, slope in enumerate(slopes):
+        single = op(WHEEL, SOIL, ROVER, fv.Condition(slope=slope))
+        assert float(batched.slip[k]) == pytest.approx(float(single.slip), rel=1e-12)
+    assert np.all(np.diff(np.asarray(batched.slip)) > 0)          # steeper needs more slip
