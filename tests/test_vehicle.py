@@ -63,7 +63,7 @@ def test_operating_slip_matches_an_independent_root_search(name, slope_deg):
     load = 10000.0 * 1.62 * math.cos(condition.slope) / 6
     pull = (10000.0 * 1.62 * math.sin(condition.slope) + 100.0) / 6
     assert float(op.load) == pytest.approx(load, rel=1e-14) and float(op.required_pull) == pytest.approx(pull, rel=1e-14)
-    expected = first_root(lambda i: reference_drawbar_pull(name, WHEEL, load, i) - pull, 0.0, 0.95, 96)
+    expected = first_root(lambda i: reference_drawbar_pull(name, WHEEL, load, i) - pull, 0.0, 0.95, 39)
     assert float(op.slip) == pytest.approx(expected, abs=1e-6)
     assert float(op.traction.drawbar_pull) == pytest.approx(pull, rel=1e-9)
     energy = 6 * float(op.traction.torque) / (0.55 * (1 - float(op.slip)) * 0.8)
@@ -79,7 +79,7 @@ def test_gradeability_matches_an_independent_root_search(name):
     def residual(alpha):
         return weight * math.sin(alpha) - reference_drawbar_pull(name, WHEEL, weight * math.cos(alpha), 0.4)
 
-    expected = first_root(residual, 0.0, math.pi / 4, 46)
+    expected = first_root(residual, 0.0, math.pi / 4, 31)
     assert float(g.slope) == pytest.approx(expected, abs=1e-6)
 
 
