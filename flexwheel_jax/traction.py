@@ -11,6 +11,11 @@ Given the static state (deformation d, static sinkage z_e, theta_c, l_t, W1) and
     F_z = B* r int_AB (sigma_1 cos t + tau_1 sin t) dt + W1 + B* r int_CD (sigma_2 cos t - tau_2 sin t) dt (Eq. 25)
     R_b (Eq. 27–30, full width B),  F_p (Eq. 32–33, full width B, q = sigma_BC = k z'^n)
     DP = H + F_p - R_c - R_b                                                              (Eq. 34–35)
+
+That is the source's contact family (`source_contact`, flexible or rigid). `traction_from_static`
+composes whichever family the `Model` selects (`model.contact_family`: this one, or
+`wong_reece.wong_reece_contact`) with the resistance terms the model switches on: R_b (Eq. 27)
+for `bulldozing="source"`, F_p (Eq. 32) for `tread="source"`, each 0 otherwise.
 """
 
 from __future__ import annotations
