@@ -57,6 +57,7 @@ class ArcPoints(NamedTuple):
         u: theta_edge - t = L s_j (rad).
         cos_t, sin_t: cos and sin of the node angles t.
         reduced_gap: (cos t - cos theta_edge) / s_j (>= 0 up to rounding), smooth in s.
+        half_sin, half_cos: sin(u/2) and cos(u/2).
     """
 
     length: Array
@@ -64,6 +65,8 @@ class ArcPoints(NamedTuple):
     cos_t: Array
     sin_t: Array
     reduced_gap: Array
+    half_sin: Array
+    half_cos: Array
 
 
 def arc_points(edge_cos, edge_sin, length, rule: ArcRule) -> ArcPoints:
@@ -231,7 +234,7 @@ def _points(edge_cos, edge_sin, length, rule: ArcRule) -> ArcPoints:
     sin_t = edge_sin * cos_u - edge_cos * sin_u
     # May round to a tiny negative number at a degenerate (zero-length) arc: `positive_power` clamps it.
     reduced_gap = 2.0 * (half_sin * rule.inv_s) * (edge_sin * half_cos - edge_cos * half_sin)
-    return ArcPoints(length, u, cos_t, sin_t, reduced_gap)
+    return ArcPoints(length, u, cos_t, sin_t, reduced_gap, half_sin, half_cos)
 
 
 def front_displacement_at_flat(length, flat_cos, flat_sin, slip, radius):

@@ -15,7 +15,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike
 
-__all__ = ["EdgeAngle", "angle_from_height", "edge_from_height", "hard_ground_load", "sin_small"]
+__all__ = ["EdgeAngle", "angle_from_height", "edge_from_angle", "edge_from_height", "hard_ground_load", "sin_small"]
 
 # Taylor coefficients of sin x = x (1 + x^2 (c_1 + x^2 (c_2 + ...))), c_k = (-1)^k / (2k+1)!,
 # through x^17: for |x| <= pi/4 the first omitted term is < 1e-19 (below float64 rounding).
@@ -62,6 +62,18 @@ def angle_from_height(height: ArrayLike, radius: ArrayLike) -> tuple[Array, Arra
     """
     edge = edge_from_height(height, radius)
     return edge.angle, edge.below_axle
+
+
+def edge_from_angle(angle: ArrayLike) -> tuple[Array, Array, Array]:
+    """(cos theta, sin theta, sin(theta/2)) of an angle in [0, pi/2], from its half angle.
+
+    sin(theta/2) is the polynomial `sin_small`; cos theta = 1 - 2 sin^2(theta/2) and
+    sin theta = 2 sin(theta/2) cos(theta/2) keep full relative precision at small angles
+    (r (1 - cos theta) = 2 r sin^2(theta/2) is the sinkage of a rim at entry angle theta).
+    """
+    half_sin = sin_small(0.5 * angle)
+    half_cos = jnp.sqrt(1.0 - half_sin * half_sin)
+    return 1.0 - 2.0 * half_sin * half_sin, 2.0 * half_sin * half_cos, half_sin
 
 
 def hard_ground_load(deformation: ArrayLike, k1: ArrayLike, k2: ArrayLike) -> Array:

@@ -37,6 +37,15 @@ class RootInfo(NamedTuple):
     steps: Int[Array, ""]
 
 
+def _tangent_solve(g, y):
+    """The implicit-function step dx = y / (dF/dx) of a scalar root (`custom_root`'s tangent solve).
+
+    Invalid lanes (no root) may have a zero slope: their tangents are kept finite.
+    """
+    slope = g(jnp.ones_like(y))
+    return y / jnp.where(jnp.abs(slope) > 0, slope, 1.0)
+
+
 def increasing_root(
     residual: Callable[[Array], Array],
     lower: Float[Array, ""],
@@ -130,13 +139,7 @@ def increasing_root(
         aux = jnp.stack([bracketed.astype(dtype), (done & bracketed).astype(dtype), steps.astype(dtype)])
         return x, aux
 
-    def tangent_solve(g, y):
-        slope = g(jnp.ones_like(y))
-        # Invalid lanes (no root) may have a zero slope: keep their tangents finite.
-        safe = jnp.where(jnp.abs(slope) > 0, slope, 1.0)
-        return y / safe
-
-    root, aux = jax.lax.custom_root(residual, guess, solve, tangent_solve, has_aux=True)
+    root, aux = jax.lax.custom_root(residual, guess, solve, _tangent_solve, has_aux=True)
     aux = jax.lax.stop_gradient(aux)
     return root, RootInfo(bracketed=aux[0] > 0.5, converged=aux[1] > 0.5, steps=aux[2].astype(jnp.int32))
 
@@ -187,10 +190,6 @@ def refined_root(
         aux = jnp.stack([info.bracketed.astype(dtype), info.converged.astype(dtype), info.steps.astype(dtype)])
         return x, aux
 
-    def tangent_solve(g, y):
-        slope = g(jnp.ones_like(y))
-        return y / jnp.where(jnp.abs(slope) > 0, slope, 1.0)
-
-    root, aux = jax.lax.custom_root(residual, guess, solve, tangent_solve, has_aux=True)
+    root, aux = jax.lax.custom_root(residual, guess, solve, _tangent_solve, has_aux=True)
     aux = jax.lax.stop_gradient(aux)
     return root, RootInfo(bracketed=aux[0] > 0.5, converged=aux[1] > 0.5, steps=aux[2].astype(jnp.int32))

@@ -29,7 +29,7 @@ from jaxtyping import Array, ArrayLike
 
 from . import status as st
 from .contact import arc_support, static_rule
-from .geometry import angle_from_height, edge_from_height, hard_ground_load, sin_small
+from .geometry import angle_from_height, edge_from_angle, edge_from_height, hard_ground_load, sin_small
 from .model import Model, as_model, contact_family
 from .params import Soil, Wheel, canonicalize, is_concrete, validate_inputs
 from .quadrature import DEFAULT_NODES
@@ -153,10 +153,7 @@ def rigid_balance(wheel: Wheel, soil: Soil, load, model=None, nodes: int = DEFAU
     rule = static_rule(soil.n, nodes, jnp.result_type(radius))
 
     def arc_force(entry_angle):
-        half_sin = sin_small(0.5 * entry_angle)       # theta_1/2 <= pi/4
-        half_cos = jnp.sqrt(1.0 - half_sin * half_sin)
-        cos_e = 1.0 - 2.0 * half_sin * half_sin
-        sin_e = 2.0 * half_sin * half_cos
+        cos_e, sin_e, _ = edge_from_angle(entry_angle)       # theta_1/2 <= pi/4
         return eq_width * radius * arc_support(cos_e, sin_e, entry_angle, rule, modulus, radius, soil.n)
 
     def residual(log_entry_angle):
@@ -171,7 +168,7 @@ def rigid_balance(wheel: Wheel, soil: Soil, load, model=None, nodes: int = DEFAU
     log_entry_angle, info = increasing_root(residual, log_upper - _LOG_BRACKET, log_upper, guess,
                                             atol=_log_tolerance(log_upper))
     entry_angle = jnp.exp(log_entry_angle)
-    half_sin = sin_small(0.5 * entry_angle)
+    half_sin = edge_from_angle(entry_angle)[2]
     sinkage = 2.0 * radius * half_sin * half_sin          # r (1 - cos theta_1)
     status = jnp.where(info.bracketed, 0, st.SOIL_ABOVE_AXLE_STATIC)
     status |= jnp.where(info.converged | ~info.bracketed, 0, st.NOT_CONVERGED)

@@ -272,9 +272,8 @@ def _device_block(plan: _Plan, base: dict, geometry_values: tuple, slip_values):
     def traction_point(x):
         g, s = x
         wheel, soil, load, model, static, ok, static_tangents = jax.tree_util.tree_map(lambda a: a[g], states)
-        inputs = dict(zip(WHEEL_FIELDS, (getattr(wheel, f) for f in WHEEL_FIELDS)))
-        inputs |= {f: getattr(soil, f) for f in SOIL_FIELDS} | {f: getattr(model, f) for f in MODEL_FIELDS}
-        inputs |= {"load": load} | fixed
+        inputs = ({f: getattr(wheel, f) for f in WHEEL_FIELDS} | {f: getattr(soil, f) for f in SOIL_FIELDS}
+                  | {f: getattr(model, f) for f in MODEL_FIELDS} | {"load": load} | fixed)
         slip = slip_values[s]
         ok = ok & slip_in_range(slip, model)
         inputs["slip"] = jnp.where(ok, slip, jnp.asarray(0.2, slip.dtype))

@@ -42,6 +42,7 @@ __all__ = [
     "ContactForces",
     "Traction",
     "source_contact",
+    "equilibrium_flags",
     "traction_point",
     "traction",
     "traction_from_static",
@@ -223,8 +224,17 @@ def equilibrium_start(static_sinkage, rebound, n):
     sink to that z' (shear lift and the flat section neglected: an overestimate by ~10 %).
     """
     power = n + 0.5
-    return static_sinkage * jnp.exp(jnp.log(2.0 / (1.0 + jnp.exp(power * jnp.log(jnp.maximum(rebound, 1e-6)))))
-                                    / power)
+    return static_sinkage * safe_power(2.0 / (1.0 + safe_power(rebound, power)), 1.0 / power)
+
+
+def equilibrium_flags(info, vertical, load):
+    """Flags of a vertical-balance solve (`roots.refined_root`): NO_DYNAMIC_EQUILIBRIUM without a
+    bracket, NOT_CONVERGED when the iterations did not converge or the final balance
+    |F_z / W - 1| exceeds 1e-10 (64 machine epsilons in float32)."""
+    tolerance = max(1e-10, 64.0 * float(jnp.finfo(jnp.result_type(vertical)).eps))
+    balanced = jnp.abs(vertical / load - 1.0) <= tolerance
+    flag = jnp.where(info.bracketed, 0, st.NO_DYNAMIC_EQUILIBRIUM)
+    return flag | jnp.where((info.converged & balanced) | ~info.bracketed, 0, st.NOT_CONVERGED)
 
 
 def source_contact(static: StaticState, wheel: Wheel, soil: Soil, load, slip, model: Model,
@@ -252,11 +262,7 @@ def source_contact(static: StaticState, wheel: Wheel, soil: Soil, load, slip, mo
                                      coarse_rtol=1e-6)
     forces = _contact(static, wheel, soil, slip, sinkage, setup)
     if model.sinkage == "equilibrium":
-        # The final balance (relative to the load) says whether the refined root is the root.
-        tolerance = max(1e-10, 64.0 * float(jnp.finfo(jnp.result_type(load)).eps))
-        balanced = jnp.abs(forces["vertical"] / load - 1.0) <= tolerance
-        flag = jnp.where(info.bracketed, 0, st.NO_DYNAMIC_EQUILIBRIUM)
-        flag |= jnp.where((info.converged & balanced) | ~info.bracketed, 0, st.NOT_CONVERGED)
+        flag = equilibrium_flags(info, forces["vertical"], load)
     entry = forces["entry"]
     flag |= jnp.where(entry.below_axle, 0, st.SOIL_ABOVE_AXLE)
     return ContactForces(

@@ -37,7 +37,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .model import Model
-from .params import Soil, Wheel
+from .params import SOIL_RANGES, Soil, Wheel
 from .measurements import SingleWheelTests, read_single_wheel_tests
 
 __all__ = ["VALIDATION_MODELS", "CALIBRATION_PARAMETERS", "CALIBRATION_BOUNDS", "folds", "measured", "QUANTITIES", "ValidationReport", "validate",
@@ -248,9 +248,7 @@ def validate(tests, models: Mapping[str, Model] | Sequence[Model] | Model | None
 
 def _soil_groups(tests: SingleWheelTests) -> list[np.ndarray]:
     """Row indices per soil (rows sharing dataset and every soil parameter)."""
-    keys = [(tests.dataset[i], *(float(getattr(tests, f)[i]) for f in ("n", "kc", "kphi", "c", "phi", "K",
-                                                                       "density", "gravity")))
-            for i in range(len(tests))]
+    keys = [(tests.dataset[i], *(float(getattr(tests, f)[i]) for f in SOIL_RANGES)) for i in range(len(tests))]
     order = list(dict.fromkeys(keys))
     return [np.asarray([i for i, k in enumerate(keys) if k == key]) for key in order]
 
@@ -323,7 +321,7 @@ def cross_validate(tests, models: Mapping[str, Model] | Sequence[Model] | Model 
                 fits[label].append(summary)
                 subset = tests.select(test)
                 fitted_tests = dataclasses.replace(subset, **{f: np.full(len(subset), float(getattr(soil, f)))
-                                                              for f in params if f in _SOIL_FIELDS})
+                                                              for f in params if f in SOIL_RANGES})
                 out = predict_rows(fitted_tests, fitted)
                 for name, values in out.items():
                     pred[name][test] = values
@@ -332,5 +330,3 @@ def cross_validate(tests, models: Mapping[str, Model] | Sequence[Model] | Model 
     return ValidationReport(tests=tests, models=models, predictions=predictions,
                             summary=_summaries(tests, predictions, kind), kind=kind, fits=fits)
 
-
-_SOIL_FIELDS = ("n", "kc", "kphi", "c", "phi", "K", "density", "gravity")

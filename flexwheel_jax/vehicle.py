@@ -162,6 +162,15 @@ def _scan_root(residual, grid: Array):
     return root, at_start, found, info.converged
 
 
+def _scan_flags(status, at_start, found, converged, start_flag: int, end_flag: int) -> Array:
+    """The traction's flags plus those of a `_scan_root`: `start_flag` where the root is the grid's
+    start, `end_flag` where the residual never changes sign, NOT_CONVERGED where the solve did not."""
+    flags = status | jnp.where(at_start, start_flag, 0)
+    flags |= jnp.where(at_start | found, 0, end_flag)
+    flags |= jnp.where(converged | at_start | ~found, 0, st.NOT_CONVERGED)
+    return flags.astype(jnp.int32)
+
+
 def operating_point(wheel: Wheel, soil: Soil, vehicle: Vehicle, condition: Condition = Condition(),
                     model: Model | None = None, slip_max: float = 0.95,
                     nodes: int = DEFAULT_NODES) -> OperatingPoint:
@@ -184,13 +193,9 @@ def operating_point(wheel: Wheel, soil: Soil, vehicle: Vehicle, condition: Condi
 
     slip, at_start, found, converged = _scan_root(residual, grid)
     result = traction_point(wheel, soil, load, slip, model, nodes)
-    flags = result.status
-    flags |= jnp.where(at_start, st.NO_DRIVE_NEEDED, 0)
-    flags |= jnp.where(at_start | found, 0, st.STALLED)
-    flags |= jnp.where(converged | at_start | ~found, 0, st.NOT_CONVERGED)
+    flags = _scan_flags(result.status, at_start, found, converged, st.NO_DRIVE_NEEDED, st.STALLED)
     energy = energy_per_distance(vehicle, wheel, result.torque, slip)
-    return OperatingPoint(slip=slip, traction=result, load=load, required_pull=pull, energy=energy,
-                          status=flags.astype(jnp.int32))
+    return OperatingPoint(slip=slip, traction=result, load=load, required_pull=pull, energy=energy, status=flags)
 
 
 def gradeability(wheel: Wheel, soil: Soil, vehicle: Vehicle, model: Model | None = None,
@@ -212,8 +217,5 @@ def gradeability(wheel: Wheel, soil: Soil, vehicle: Vehicle, model: Model | None
 
     slope, at_start, found, converged = _scan_root(residual, grid)
     result = traction_point(wheel, soil, wheel_load(vehicle, soil, slope), slip, model, nodes)
-    flags = result.status
-    flags |= jnp.where(at_start, st.LEVEL_GROUND_FAILS, 0)
-    flags |= jnp.where(at_start | found, 0, st.GRADE_LIMIT)
-    flags |= jnp.where(converged | at_start | ~found, 0, st.NOT_CONVERGED)
-    return Gradeability(slope=slope, traction=result, status=flags.astype(jnp.int32))
+    flags = _scan_flags(result.status, at_start, found, converged, st.LEVEL_GROUND_FAILS, st.GRADE_LIMIT)
+    return Gradeability(slope=slope, traction=result, status=flags)

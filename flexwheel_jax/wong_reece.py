@@ -46,12 +46,13 @@ from jaxtyping import Array
 
 from . import status as st
 from .contact import _log_near_one, _points
-from .geometry import EdgeAngle, sin_small
+from .geometry import EdgeAngle, edge_from_angle
 from .params import Soil, Wheel
 from .quadrature import DEFAULT_NODES, FRONT_GRADING, arc_rule
 from .roots import refined_root
 from .static import StaticState, rigid_balance
 from .soil_mechanics import positive_power, safe_power
+from .traction import ContactForces, equilibrium_flags
 
 __all__ = ["wong_reece_static", "wong_reece_contact", "wong_reece_sums", "wong_reece_nodes", "shear_radius", "start_angle"]
 
@@ -89,13 +90,6 @@ def start_angle(static_angle, ratio, n):
     return static_angle * jnp.exp(jnp.log(factor) / (2.0 * n + 1.0))
 
 
-def _edge(theta):
-    """cos, sin of an angle in [0, pi/2] from its half angle (polynomial sine)."""
-    half_sin = sin_small(0.5 * theta)
-    half_cos = jnp.sqrt(1.0 - half_sin * half_sin)
-    return 1.0 - 2.0 * half_sin * half_sin, 2.0 * half_sin * half_cos, half_sin
-
-
 def wong_reece_sums(theta1, slip, radius, shear_r, modulus, n, c, tan_phi, K, ratio, rule) -> dict[str, Array]:
     """The stress integrals over the contact for an entry angle theta_1 (rad), Pa·rad.
 
@@ -111,7 +105,7 @@ def wong_reece_sums(theta1, slip, radius, shear_r, modulus, n, c, tan_phi, K, ra
     """
     dtype = jnp.result_type(theta1)
     floor = float(np.sqrt(np.finfo(dtype).tiny))
-    edge_cos, edge_sin, _ = _edge(theta1)
+    edge_cos, edge_sin, _ = edge_from_angle(theta1)
     max_angle = ratio * theta1                                    # theta_m
     front_length = theta1 - max_angle                             # L
     col = lambda x: jnp.asarray(x)[..., None]
@@ -123,12 +117,10 @@ def wong_reece_sums(theta1, slip, radius, shear_r, modulus, n, c, tan_phi, K, ra
     reduced_sigma = (modulus * positive_power(edge_value, n))[..., None] * jnp.exp(n[..., None] * _log_near_one(y))
     # Rear region: t = theta_m s.
     rear_angle = col(max_angle) * rule.s
-    rear_cos, rear_sin, _ = _edge(rear_angle)
+    rear_cos, rear_sin, _ = edge_from_angle(rear_angle)
     # Shear displacement: front with sin theta_1 - sin t = 2 sin(u/2) cos(theta_1 - u/2) (no cancellation).
     advance = col(1.0 - slip)
-    half_sin = sin_small(0.5 * front.u)
-    half_cos = jnp.sqrt(1.0 - half_sin * half_sin)
-    front_drop = 2.0 * half_sin * (col(edge_cos) * half_cos + col(edge_sin) * half_sin)
+    front_drop = 2.0 * front.half_sin * (col(edge_cos) * front.half_cos + col(edge_sin) * front.half_sin)
     front_j = col(shear_r) * (front.u - advance * front_drop)
     rear_j = col(shear_r) * ((col(theta1) - rear_angle) - advance * (col(edge_sin) - rear_sin))
     inverse_k = col(1.0 / K)
@@ -169,8 +161,6 @@ def wong_reece_contact(static: StaticState, wheel: Wheel, soil: Soil, load, slip
     (implicit derivative); flags: NO_DYNAMIC_EQUILIBRIUM (no root below the axle),
     SOIL_ABOVE_AXLE (theta_1 = pi/2), NOT_CONVERGED.
     """
-    from .traction import ContactForces
-
     dtype = jnp.result_type(static.modulus)
     radius = wheel.radius
     shear_r = shear_radius(wheel, model)
@@ -199,12 +189,10 @@ def wong_reece_contact(static: StaticState, wheel: Wheel, soil: Soil, load, slip
                                     log_upper, guess, coarse_atol=max(1e-5, 1e3 * float(jnp.finfo(dtype).eps)))
     theta1 = jnp.exp(log_theta1)
     s = sums(theta1)
-    edge_cos, edge_sin, half_sin = _edge(theta1)
+    edge_cos, edge_sin, half_sin = edge_from_angle(theta1)
     sinkage = 2.0 * radius * half_sin * half_sin                # r (1 - cos theta_1)
     entry = EdgeAngle(angle=theta1, cos=edge_cos, sin=edge_sin, below_axle=theta1 < _HALF_PI)
-    balanced = jnp.abs(vertical(s) / load - 1.0) <= max(1e-10, 64.0 * float(jnp.finfo(dtype).eps))
-    status = jnp.where(info.bracketed, 0, st.NO_DYNAMIC_EQUILIBRIUM)
-    status |= jnp.where((info.converged & balanced) | ~info.bracketed, 0, st.NOT_CONVERGED)
+    status = equilibrium_flags(info, vertical(s), load)
     status |= jnp.where(entry.below_axle, 0, st.SOIL_ABOVE_AXLE)
     zero = jnp.zeros_like(theta1)
     return ContactForces(
