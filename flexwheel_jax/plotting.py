@@ -23,6 +23,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 __all__ = [
+    "pareto_figure",
     "Quantity",
     "QUANTITIES",
     "DEFAULT_OUT",
@@ -285,3 +286,60 @@ def contour_map(ax, x_name: str, x, y_name: str, y, z_name: str, z, valid, title
     ax.set_ylabel(label(y_name))
     if title:
         ax.set_title(title)
+
+
+def pareto_figure(front, path, reference=None, label: str = "epsilon-constraint front (this library)",
+                  others: Sequence = ()) -> None:
+    """Three panels of a `design.pareto.ParetoFront`: the front (with the trade-off slope at each
+    point), the design variables along it, and which limits are active where.
+
+    Args:
+        front: the `ParetoFront`.
+        path: output PNG.
+        reference: optional (A, B) reference point of a hypervolume, marked on the front.
+        label: legend label of the front.
+        others: extra fronts to overlay, as (label, values (n, 2) in display units) pairs.
+    """
+    a, b = front.objectives
+    values = front.values()
+    unit_a, unit_b = _front_units(front)
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.6), constrained_layout=True)
+    ax = axes[0]
+    ax.plot(values[:, 1], values[:, 0], "o-", color="tab:blue", label=label, ms=5)
+    for name, other in others:
+        other = np.asarray(other)
+        ax.plot(other[:, 1], other[:, 0], "x", ms=5, alpha=0.7, label=name)
+    for p in front.points:
+        if p["trade_off"] is not None:
+            ax.annotate(f"{p['trade_off']:.3g}", (p[b], p[a]), textcoords="offset points", xytext=(5, 4), fontsize=7)
+    if reference is not None:
+        ax.plot(reference[1], reference[0], "s", color="black", ms=5, label="hypervolume reference")
+    ax.set_xlabel(f"{b} ({unit_b})")
+    ax.set_ylabel(f"{a} ({unit_a})")
+    ax.set_title(f"front; labels: trade-off d{a}/d{b} ({unit_a}/{unit_b})", fontsize=9)
+    ax.legend(fontsize=8)
+    ax = axes[1]
+    for name, color in (("diameter", "tab:red"), ("width", "tab:green"), ("lam", "tab:purple")):
+        ax.plot(values[:, 1], [p[name] for p in front.points], "o-", ms=4, color=color,
+                label=f"{name} ({'m' if name != 'lam' else '-'})")
+    ax.set_xlabel(f"{b} ({unit_b})")
+    ax.set_title("design variables along the front", fontsize=9)
+    ax.legend(fontsize=8)
+    ax = axes[2]
+    active = lambda p: p["active_limits"] + p.get("active_bounds", [])
+    names = sorted({n for p in front.points for n in active(p)})
+    for row, name in enumerate(names):
+        xs = [p[b] for p in front.points if name in active(p)]
+        ax.plot(xs, [row] * len(xs), "s", ms=7)
+    ax.set_yticks(range(len(names)), names, fontsize=8)
+    ax.set_ylim(-0.8, max(len(names), 1) - 0.2)
+    ax.set_xlabel(f"{b} ({unit_b})")
+    ax.set_title(f"active limits and bounds along the front ({b}: the epsilon row)", fontsize=9)
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+
+
+def _front_units(front) -> tuple[str, str]:
+    units = {"mission_energy": "Wh/km", "total_wheel_mass": "kg", "gradeability": "deg"}
+    return units[front.objectives[0]], units[front.objectives[1]]

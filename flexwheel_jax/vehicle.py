@@ -39,10 +39,11 @@ from . import status as st
 from .model import Model, as_model
 from .params import Soil, Wheel
 from .quadrature import DEFAULT_NODES
-from .roots import increasing_root
+from .roots import _tangent_solve, increasing_root
 from .traction import Traction, traction_point
 
-__all__ = ["Vehicle", "Condition", "OperatingPoint", "Gradeability", "SCAN_POINTS", "MAX_SLOPE",
+__all__ = ["Vehicle", "Condition", "OperatingPoint", "Gradeability", "VehicleRoot", "SCAN_POINTS", "MAX_SLOPE",
+           "solve_vehicle_root",
            "wheel_load", "required_pull", "operating_point", "gradeability", "energy_per_distance",
            "JOULES_PER_METRE_PER_WH_PER_KM"]
 
@@ -141,34 +142,99 @@ class Gradeability(NamedTuple):
 def _scan_root(residual, grid: Array):
     """Smallest root of an (eventually) increasing residual on [grid[0], grid[-1]] (implicit derivative).
 
-    The residual is evaluated on the grid; the first interval where it goes from < 0 to >= 0
-    brackets the root, which `increasing_root` then solves from the secant guess. Returns
-    (root, at_start, found, converged): at_start where residual(grid[0]) >= 0 (root = grid[0]),
-    found where some interval changes sign (else root = grid[-1]). Lanes without a bracket get
-    an empty one, so they take one solver step, not a bisection to nowhere.
+    Inside the `custom_root` solve (so never differentiated) the residual is evaluated on the
+    grid; the first interval where it goes from < 0 to >= 0 brackets the root, which
+    `increasing_root` then solves from the secant guess. Returns (root, at_start, found,
+    converged): at_start where residual(grid[0]) >= 0 (root = grid[0]), found where some
+    interval changes sign (else root = grid[-1]). Those two kinds of lane are not roots, so
+    their derivative is zero (double `where`), not the implicit-function one.
     """
-    values = jax.vmap(residual)(grid)
-    negative = values < 0
-    crossing = negative[:-1] & ~negative[1:]
-    at_start = ~negative[0]
-    found = jnp.any(crossing) & ~at_start
-    index = jnp.argmax(crossing)
-    lower, upper = grid[index], grid[index + 1]
-    low_value, high_value = values[index], values[index + 1]
-    guess = lower - low_value * (upper - lower) / jnp.where(found, high_value - low_value, 1.0)
-    upper = jnp.where(found, upper, lower)
-    root, info = increasing_root(residual, lower, upper, guess, check_upper=False)
-    root = jnp.where(at_start, grid[0], jnp.where(found, root, grid[-1]))
-    return root, at_start, found, info.converged
+    def solve(f, x0):
+        values = jax.vmap(f)(grid)
+        negative = values < 0
+        crossing = negative[:-1] & ~negative[1:]
+        at_start = ~negative[0]
+        found = jnp.any(crossing) & ~at_start
+        index = jnp.argmax(crossing)
+        lower, upper = grid[index], grid[index + 1]
+        low_value, high_value = values[index], values[index + 1]
+        guess = lower - low_value * (upper - lower) / jnp.where(found, high_value - low_value, 1.0)
+        upper = jnp.where(found, upper, lower)       # no bracket: an empty one, one solver step
+        root, info = increasing_root(f, lower, upper, guess, check_upper=False)
+        root = jnp.where(at_start, grid[0], jnp.where(found, root, grid[-1]))
+        dtype = jnp.result_type(root)
+        return root, jnp.stack([at_start.astype(dtype), found.astype(dtype), info.converged.astype(dtype)])
+
+    root, aux = jax.lax.custom_root(residual, grid[0], solve, _tangent_solve, has_aux=True)
+    aux = jax.lax.stop_gradient(aux)
+    at_start, found, converged = aux[0] > 0.5, aux[1] > 0.5, aux[2] > 0.5
+    root = jnp.where(found, root, jax.lax.stop_gradient(root))
+    return root, at_start, found, converged
 
 
-def _scan_flags(status, at_start, found, converged, start_flag: int, end_flag: int) -> Array:
+def _scan_flags(status, at_start, found, converged, start_flag, end_flag) -> Array:
     """The traction's flags plus those of a `_scan_root`: `start_flag` where the root is the grid's
     start, `end_flag` where the residual never changes sign, NOT_CONVERGED where the solve did not."""
     flags = status | jnp.where(at_start, start_flag, 0)
     flags |= jnp.where(at_start | found, 0, end_flag)
     flags |= jnp.where(converged | at_start | ~found, 0, st.NOT_CONVERGED)
     return flags.astype(jnp.int32)
+
+
+class VehicleRoot(NamedTuple):
+    """One root problem of the vehicle (arrays; vmap over them to solve several in one trace).
+
+    Attributes:
+        grade: True for a gradeability root (the unknown is the slope), False for an operating
+            slip (the unknown is the slip).
+        slope: alpha (rad) of an operating-slip root (unused for gradeability).
+        tow: T_w (N) of an operating-slip root.
+        slip: i_g (-) of a gradeability root (unused for an operating slip).
+        upper: the end of the search: slip_max or MAX_SLOPE.
+    """
+
+    grade: Array
+    slope: Array
+    tow: Array
+    slip: Array
+    upper: Array
+
+
+def _point(vehicle: Vehicle, soil: Soil, root: VehicleRoot, unknown):
+    """(load W (N), slip i, required pull F (N)) at the value of the unknown (slip or slope)."""
+    slope = jnp.where(root.grade, unknown, root.slope)
+    slip = jnp.where(root.grade, root.slip, unknown)
+    load = wheel_load(vehicle, soil, slope)
+    pull = required_pull(vehicle, soil, Condition(slope=slope, tow=jnp.where(root.grade, 0.0, root.tow)))
+    return load, slip, pull
+
+
+def solve_vehicle_root(wheel: Wheel, soil: Soil, vehicle: Vehicle, root: VehicleRoot, model: Model,
+                       nodes: int = DEFAULT_NODES):
+    """The smallest root of one `VehicleRoot` (scalar, traceable; vmap it over several).
+
+    Operating slip: (DP(i; W_alpha) - F_alpha) / W_alpha = 0 over i in [0, upper].
+    Gradeability:  (m g sin(alpha) / N - DP(i_g; m g cos(alpha) / N)) / (m g / N) = 0 over alpha in [0, upper].
+    One residual serves both (the `grade` flag selects the unknown), so a mission's operating
+    points and its gradeability are one vmapped solve. Returns (unknown, load, slip, pull, flags):
+    the root, the point there and the scan flags (STALLED/NO_DRIVE_NEEDED for an operating slip,
+    GRADE_LIMIT/LEVEL_GROUND_FAILS for gradeability, NOT_CONVERGED), without the traction's flags.
+    """
+    level = vehicle.mass * soil.gravity / vehicle.wheel_count
+    sign = jnp.where(root.grade, -1.0, 1.0)
+
+    def residual(unknown):
+        load, slip, pull = _point(vehicle, soil, root, unknown)
+        pull_delivered = traction_point(wheel, soil, load, slip, model, nodes).drawbar_pull
+        return sign * (pull_delivered - pull) / jnp.where(root.grade, level, load)
+
+    grid = jnp.linspace(0.0, 1.0, SCAN_POINTS, dtype=jnp.result_type(level)) * root.upper
+    unknown, at_start, found, converged = _scan_root(residual, grid)
+    start_flag = jnp.where(root.grade, st.LEVEL_GROUND_FAILS, st.NO_DRIVE_NEEDED)
+    end_flag = jnp.where(root.grade, st.GRADE_LIMIT, st.STALLED)
+    flags = _scan_flags(jnp.zeros((), jnp.int32), at_start, found, converged, start_flag, end_flag)
+    load, slip, pull = _point(vehicle, soil, root, unknown)
+    return unknown, load, slip, pull, flags
 
 
 def operating_point(wheel: Wheel, soil: Soil, vehicle: Vehicle, condition: Condition = Condition(),
@@ -184,18 +250,15 @@ def operating_point(wheel: Wheel, soil: Soil, vehicle: Vehicle, condition: Condi
         nodes: quadrature setting, as in `traction`.
     """
     model = as_model(model)
-    load = wheel_load(vehicle, soil, condition.slope)
-    pull = required_pull(vehicle, soil, condition)
-    grid = jnp.linspace(0.0, slip_max, SCAN_POINTS, dtype=jnp.result_type(load))
-
-    def residual(slip):
-        return (traction_point(wheel, soil, load, slip, model, nodes).drawbar_pull - pull) / load
-
-    slip, at_start, found, converged = _scan_root(residual, grid)
+    dtype = jnp.result_type(vehicle.mass, soil.gravity, condition.slope, float)
+    root = VehicleRoot(grade=jnp.asarray(False), slope=jnp.asarray(condition.slope, dtype),
+                       tow=jnp.asarray(condition.tow, dtype), slip=jnp.zeros((), dtype),
+                       upper=jnp.asarray(slip_max, dtype))
+    slip, load, _, pull, flags = solve_vehicle_root(wheel, soil, vehicle, root, model, nodes)
     result = traction_point(wheel, soil, load, slip, model, nodes)
-    flags = _scan_flags(result.status, at_start, found, converged, st.NO_DRIVE_NEEDED, st.STALLED)
     energy = energy_per_distance(vehicle, wheel, result.torque, slip)
-    return OperatingPoint(slip=slip, traction=result, load=load, required_pull=pull, energy=energy, status=flags)
+    return OperatingPoint(slip=slip, traction=result, load=load, required_pull=pull, energy=energy,
+                          status=(flags | result.status).astype(jnp.int32))
 
 
 def gradeability(wheel: Wheel, soil: Soil, vehicle: Vehicle, model: Model | None = None,
@@ -207,15 +270,10 @@ def gradeability(wheel: Wheel, soil: Soil, vehicle: Vehicle, model: Model | None
         slip: the gradeability slip i_g (-), default 0.4.
     """
     model = as_model(model)
-    scale = vehicle.mass * soil.gravity / vehicle.wheel_count
-    grid = jnp.linspace(0.0, MAX_SLOPE, SCAN_POINTS, dtype=jnp.result_type(scale))
-
-    def residual(slope):  # increasing where the slope stops being climbable
-        load = wheel_load(vehicle, soil, slope)
-        pull = traction_point(wheel, soil, load, slip, model, nodes).drawbar_pull
-        return (scale * jnp.sin(slope) - pull) / scale
-
-    slope, at_start, found, converged = _scan_root(residual, grid)
-    result = traction_point(wheel, soil, wheel_load(vehicle, soil, slope), slip, model, nodes)
-    flags = _scan_flags(result.status, at_start, found, converged, st.LEVEL_GROUND_FAILS, st.GRADE_LIMIT)
-    return Gradeability(slope=slope, traction=result, status=flags)
+    dtype = jnp.result_type(vehicle.mass, soil.gravity, slip, float)
+    zero = jnp.zeros((), dtype)
+    root = VehicleRoot(grade=jnp.asarray(True), slope=zero, tow=zero, slip=jnp.asarray(slip, dtype),
+                       upper=jnp.asarray(MAX_SLOPE, dtype))
+    slope, load, slip_g, _, flags = solve_vehicle_root(wheel, soil, vehicle, root, model, nodes)
+    result = traction_point(wheel, soil, load, slip_g, model, nodes)
+    return Gradeability(slope=slope, traction=result, status=(flags | result.status).astype(jnp.int32))

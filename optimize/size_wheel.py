@@ -1,6 +1,6 @@
 """Size a flexible wheel for a design problem file: the best wheel within the bounds and limits.
 
-    python optimize/size_wheel.py [PROBLEM.toml] [--json OUT.json] [--plot OUT.png] [--starts N]
+    python optimize/size_wheel.py [PROBLEM.toml] [--json OUT.json] [--plot OUT.png] [--starts N] [--pareto]
 
 Without PROBLEM it runs optimize/problems/pressurized_rover.toml (a 6-wheel, 10,000 kg
 pressurized rover on the Moon). Prints the problem, a progress bar, the result table, the
@@ -10,6 +10,11 @@ objective over the diameter-width plane at the optimum's lambda, with the limit 
 the infeasible region, the optimum and the optimiser's path. Outputs default to
 optimize/out/<problem>.json and .png. Exit status: 0 for a feasible result, 1 when the
 problem is infeasible or has no valid design, 2 for a bad problem file.
+
+A mission problem ([vehicle] and [[conditions]], e.g. optimize/problems/pressurized_rover_mission.toml)
+prints the operating point of every condition. With a [pareto] section, or --pareto, it also
+traces the front of two mission objectives (epsilon-constraint, all points in one vmapped solve)
+and writes it as <problem>_pareto.json, .csv and .png.
 """
 
 from __future__ import annotations
@@ -37,6 +42,10 @@ def parse_args(argv=None):
     parser.add_argument("--starts", type=int, default=8, metavar="N", help="starting points solved at once (default 8)")
     parser.add_argument("--grid", type=int, default=41, metavar="N", help="figure grid points per axis (default 41)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.add_argument("--pareto", action="store_true",
+                        help="mission problems: trace the Pareto front ([pareto] of the file, else "
+                             "total_wheel_mass against mission_energy, 16 points)")
+    parser.add_argument("--points", type=int, metavar="N", help="points of the Pareto front (overrides [pareto])")
     return parser.parse_args(argv)
 
 
@@ -61,7 +70,16 @@ def main(argv=None) -> int:
         return 2
     json_path = Path(args.json) if args.json else OUT / f"{problem.name}.json"
     plot_path = None if args.no_plot else (Path(args.plot) if args.plot else OUT / f"{problem.name}.png")
-    options = fwd.Options(starts=args.starts)
+    front_wanted = problem.mission is not None and (args.pareto or problem.pareto is not None)
+    if (args.pareto or args.points) and problem.mission is None:
+        print("error: --pareto needs a mission problem ([vehicle] and [[conditions]])", file=sys.stderr)
+        return 2
+    points = args.points or (problem.pareto[1] if problem.pareto else 16)
+    if front_wanted and not 3 <= points <= 256:
+        print("error: --points must be in [3, 256]", file=sys.stderr)
+        return 2
+    # One kernel width for the optimum and the front's lanes: one compilation serves both.
+    options = fwd.Options(starts=args.starts, lanes=(points - 2) if front_wanted else 0)
     print(problem.describe())
     print()
 
@@ -72,13 +90,17 @@ def main(argv=None) -> int:
     solve_seconds = time.perf_counter() - started
     print(result.table())
     print()
-    spread = fwd.model_spread(problem, result.design)
-    print("The optimum under every model family (model-form spread; docs/validation.md):")
-    print(fwd.spread_table(spread))
-    print()
     result.to_json(json_path)
-    _add_to_json(json_path, model_spread=spread)
+    if problem.mission is None:
+        spread = fwd.model_spread(problem, result.design)
+        print("The optimum under every model family (model-form spread; docs/validation.md):")
+        print(fwd.spread_table(spread))
+        print()
+        _add_to_json(json_path, model_spread=spread)
     print(f"wrote {json_path}")
+    front_seconds = None
+    if front_wanted:
+        front_seconds = _front(problem, options, points, json_path, plot_path, args.quiet)
 
     plot_seconds = 0.0
     if plot_path is not None:
@@ -86,9 +108,34 @@ def main(argv=None) -> int:
         draw(problem, result, plot_path, grid=args.grid, options=options)
         plot_seconds = time.perf_counter() - started
         print(f"wrote {plot_path}")
-    print(f"timings: compile {compile_seconds:.1f} s, optimise {solve_seconds:.2f} s (after compilation), "
-          f"figure {plot_seconds:.1f} s ({args.grid}x{args.grid} evaluations)")
+    front_words = "" if front_seconds is None else f", Pareto front {front_seconds:.1f} s"
+    print(f"timings: compile {compile_seconds:.1f} s, optimise {solve_seconds:.2f} s (after compilation)"
+          f"{front_words}, figure {plot_seconds:.1f} s ({args.grid}x{args.grid} evaluations)")
     return 0 if result.feasible else 1
+
+
+def _front(problem, options, points, json_path: Path, plot_path, quiet: bool) -> float:
+    """Trace, print and write the Pareto front; returns its wall time (s)."""
+    import flexwheel_jax.design as fwd
+
+    objectives = problem.pareto[0] if problem.pareto else ("total_wheel_mass", "mission_energy")
+    started = time.perf_counter()
+    front = fwd.pareto_front(problem, options, points=points, objectives=objectives, progress=not quiet)
+    seconds = time.perf_counter() - started
+    print(front.table())
+    stem = json_path.with_name(json_path.stem + "_pareto")
+    front.to_json(stem.with_suffix(".json"))
+    front.to_csv(stem.with_suffix(".csv"))
+    _add_to_json(json_path, pareto=front.to_dict())
+    print(f"wrote {stem.with_suffix('.json')}, {stem.with_suffix('.csv')}")
+    if plot_path is not None:
+        from flexwheel_jax.plotting import pareto_figure
+
+        figure = plot_path.with_name(plot_path.stem + "_pareto.png")
+        pareto_figure(front, figure)
+        print(f"wrote {figure}")
+    print()
+    return seconds
 
 
 def _add_to_json(path: Path, **entries) -> None:
@@ -124,8 +171,9 @@ def draw(problem, result, path: Path, grid: int = 41, options=None) -> None:
 
     units = {"diameter": "m", "width": "m", "lam": "-"}
     fig, ax = plt.subplots(figsize=(7.5, 5.8), constrained_layout=True)
-    objective = np.where(ev["valid"], ev["objective"], np.nan)
-    label = f"{problem.objective} ({fwd.OBJECTIVE_UNITS[problem.objective]})"
+    unit, factor = fwd.DISPLAY_UNITS.get(problem.objective, (fwd.OBJECTIVE_UNITS[problem.objective], 1.0))
+    objective = np.where(ev["valid"], ev["objective"] * factor, np.nan)
+    label = f"{problem.objective} ({unit})"
     if len(axis_i) > 1 and len(axis_j) > 1:
         filled = ax.contourf(A, Bm, objective, levels=24, cmap="viridis")
         fig.colorbar(filled, ax=ax, label=label)
@@ -134,12 +182,14 @@ def draw(problem, result, path: Path, grid: int = 41, options=None) -> None:
             with plt.rc_context({"hatch.color": (0.0, 0.0, 0.0, 0.3), "hatch.linewidth": 0.6}):
                 ax.contourf(A, Bm, np.nan_to_num(infeasible, nan=0.0), levels=[0.5, 1.5], colors="none",
                             hatches=["//"])
-        colors = dict(wheel_mass="tab:red", sinkage="tab:orange", deformation="tab:pink", torque="white")
-        for name, limit in problem.limits.items():
-            values = np.where(ev["valid"], ev[name], np.nan)
+        colors = dict(wheel_mass="tab:red", sinkage="tab:orange", deformation="tab:pink", torque="white",
+                      gradeability="tab:cyan", mission_energy="yellow")
+        for name in problem.limits:
+            values, limit, unit = _limit_grid(problem, ev, name)
+            values = np.where(ev["valid"], values, np.nan)
             if np.nanmin(values) < limit < np.nanmax(values):
                 lines = ax.contour(A, Bm, values, levels=[limit], colors=colors[name], linewidths=1.8)
-                ax.clabel(lines, fmt={limit: f"{name} = {limit:g} {fwd.LIMIT_UNITS[name]}"}, fontsize=8)
+                ax.clabel(lines, fmt={limit: f"{name} = {limit:g} {unit}"}, fontsize=8)
         if (~ev["valid"]).any():
             ax.contourf(A, Bm, (~ev["valid"]).astype(float), levels=[0.5, 1.5], colors="lightgrey")
         ax.set_ylabel(f"{names[j]} ({units[names[j]]})")
@@ -166,6 +216,20 @@ def draw(problem, result, path: Path, grid: int = 41, options=None) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=130)
     plt.close(fig)
+
+
+def _limit_grid(problem, ev, name):
+    """(values, limit, unit) of a limited quantity on an `evaluate_designs` grid, in display units."""
+    import numpy as np
+
+    import flexwheel_jax.design as fwd
+
+    unit, factor = fwd.DISPLAY_UNITS.get(name, (fwd.LIMIT_UNITS[name], 1.0))
+    if problem.mission is not None and name in ("sinkage", "torque", "deformation"):
+        values = np.max(ev[f"condition_{name}"], axis=-1)
+    else:
+        values = ev[name]
+    return values * factor, problem.limits[name] * factor, unit
 
 
 if __name__ == "__main__":

@@ -30,3 +30,18 @@ def load_script(path, module_name: str):
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
+
+
+def fast_mission_text() -> str:
+    """The default mission problem with the lyasko sinkage instead of the equilibrium one.
+
+    Same shapes (2 conditions, same limits), so one compiled kernel serves every mission test
+    and the script tests load it from the run's compilation cache; the lyasko kernel compiles
+    in about a third of the equilibrium one's time. The default file itself is read in
+    tests/test_mission.py::test_default_mission_problem_reads.
+    """
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "optimize" / "problems" / "pressurized_rover_mission.toml").read_text()
+    assert 'sinkage = "equilibrium"' in text
+    return text.replace('sinkage = "equilibrium"', 'sinkage = "lyasko"')

@@ -8,18 +8,30 @@
 Modules: `problem` (problem dataclass, TOML schema), `mass` (wheel mass model),
 `evaluate` (objective and limits from `fw.traction_point`, batched grids), `optimizer`
 (augmented Lagrangian over optax L-BFGS, multi-start), `report` (result, JSON, table),
-`spread` (the optimum under every model family).
+`spread` (the optimum under every model family), `mission` (rover missions: vehicle,
+conditions, operating slips, energy, gradeability), `pareto` (epsilon-constraint fronts).
 Float64 is recommended: enable it with ``jax.config.update("jax_enable_x64", True)``.
 """
 
 from .mass import DEFAULT_MASS_MODEL, MassModel, wheel_mass
-from .optimizer import Options, evaluate_designs, optimize, start_points, warm_up
-from .problem import (LIMIT_UNITS, LIMITS, OBJECTIVE_UNITS, OBJECTIVES, VARIABLES, Problem, ProblemError,
+from .optimizer import Options, evaluate_designs, evaluate_values, optimize, start_points, warm_up
+from .mission import MISSION_LIMITS, MISSION_OBJECTIVES, Mission, MissionCondition
+from .pareto import ParetoFront, hypervolume_2d, non_dominated, pareto_front
+from .problem import (DISPLAY_UNITS, LIMIT_UNITS, LIMITS, OBJECTIVE_UNITS, OBJECTIVES, VARIABLES, Problem, ProblemError,
                       load_problem, problem_from_dict)
 from .report import DesignResult
 from .spread import SPREAD_MODELS, model_spread, spread_table
 
 __all__ = [
+    "DISPLAY_UNITS",
+    "MISSION_LIMITS",
+    "MISSION_OBJECTIVES",
+    "Mission",
+    "MissionCondition",
+    "ParetoFront",
+    "hypervolume_2d",
+    "non_dominated",
+    "pareto_front",
     "DEFAULT_MASS_MODEL",
     "DesignResult",
     "LIMITS",
@@ -33,6 +45,7 @@ __all__ = [
     "ProblemError",
     "VARIABLES",
     "evaluate_designs",
+    "evaluate_values",
     "load_problem",
     "model_spread",
     "optimize",

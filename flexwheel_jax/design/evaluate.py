@@ -18,6 +18,10 @@ and on the scaled functions
 rows: wheel_mass, sinkage at each slip, deformation, torque at each slip. Designs the model
 cannot represent (any slip with status != 0) are flagged `valid = False`; their numbers are
 finite placeholders that callers mask out.
+
+A mission problem (`Problem.mission`, `design.mission`) has its own quantities and rows
+(`mission.mission_quantities`); its objective is minimised or maximised (f = -sense objective/S,
+sense = +1 maximised, -1 minimised). The limit vector follows `Problem.limit_names`.
 """
 
 from __future__ import annotations
@@ -35,10 +39,11 @@ from ..params import Soil, Wheel
 from ..quadrature import DEFAULT_NODES
 from ..traction import traction_point
 from .mass import MassModel
+from .mission import MISSION_OBJECTIVES, MissionData, mission_data, mission_quantities, mission_rows
 from .problem import LIMITS, OBJECTIVES, Problem
 
-__all__ = ["DesignData", "ModelConfig", "prepare", "limit_rows", "design_quantities", "placeholders",
-           "scaled_functions", "functions_and_jacobian"]
+__all__ = ["DesignData", "ModelConfig", "prepare", "limit_rows", "problem_rows", "design_quantities",
+           "mission_design_quantities", "placeholders", "scaled_functions", "functions_and_jacobian"]
 
 
 @jax.tree_util.register_dataclass
@@ -50,12 +55,14 @@ class DesignData:
         lower, upper: bounds of (D m, B m, lam -); equal bounds fix a variable.
         soil: the soil. wheel: fixed wheel properties (its D, B, lam are replaced).
         load: per-wheel load W (N). slips: design slips (-), shape (n_slips,).
-        limit_values: (wheel_mass kg, sinkage m, deformation m, torque N m); 1 where unused.
+        limit_values: values of `Problem.limit_names` (SI); placeholders where unused.
         limit_mask: 1.0 where the limit applies, 0.0 where it does not (same order).
-        objective_weights: one-hot over `OBJECTIVES`.
-        objective_scale: S (objective units), the objective's magnitude; f = -objective / S.
+        objective_weights: one-hot over `OBJECTIVES` (or `MISSION_OBJECTIVES` for a mission).
+        objective_scale: S (objective units), the objective's magnitude; f = -sense objective / S.
         mass: the `MassModel` when the problem uses one (else None; the function is static).
         model: the `fw.Model` (static choices in the tree structure, coefficients traced).
+        objective_sense: +1 maximised, -1 minimised.
+        mission: `MissionData` for a mission problem, else None.
     """
 
     lower: Float[Array, "3"]
@@ -64,12 +71,14 @@ class DesignData:
     wheel: Wheel
     load: Float[Array, ""]
     slips: Float[Array, "n_slips"]
-    limit_values: Float[Array, "4"]
-    limit_mask: Float[Array, "4"]
+    limit_values: Float[Array, "limits"]
+    limit_mask: Float[Array, "limits"]
     objective_weights: Float[Array, "3"]
     objective_scale: Float[Array, ""]
     mass: Optional[MassModel]
     model: Model
+    objective_sense: Float[Array, ""] = 1.0
+    mission: Optional[MissionData] = None
 
     def replace(self, **changes) -> "DesignData":
         return dataclasses.replace(self, **changes)
@@ -92,9 +101,13 @@ def prepare(problem: Problem, objective_scale: float = 1.0, nodes: int = DEFAULT
     dtype = jnp.result_type(float) if dtype is None else dtype
     arr = lambda v: jnp.asarray(np.asarray(v, dtype=np.float64), dtype)
     cast = lambda tree: jax.tree_util.tree_map(arr, tree)
-    values = [problem.limits.get(name, 1.0) for name in LIMITS]
-    mask = [1.0 if name in problem.limits else 0.0 for name in LIMITS]
-    weights = [1.0 if name == problem.objective else 0.0 for name in OBJECTIVES]
+    names = problem.limit_names
+    placeholder = {"gradeability": 0.0}      # a level-ground check where no gradeability limit is set
+    values = [problem.limit_value(n) if problem.limit_value(n) is not None else placeholder.get(n, 1.0)
+              for n in names]
+    mask = [1.0 if problem.limit_value(n) is not None else 0.0 for n in names]
+    kinds = OBJECTIVES if problem.mission is None else MISSION_OBJECTIVES
+    weights = [1.0 if name == problem.objective else 0.0 for name in kinds]
     if isinstance(problem.mass_model, MassModel):
         mass, mass_fn = cast(problem.mass_model), None
     else:
@@ -103,13 +116,22 @@ def prepare(problem: Problem, objective_scale: float = 1.0, nodes: int = DEFAULT
         lower=arr(problem.lower), upper=arr(problem.upper), soil=cast(problem.soil),
         wheel=cast(problem.wheel), load=arr(problem.load), slips=arr(problem.slips),
         limit_values=arr(values), limit_mask=arr(mask), objective_weights=arr(weights),
-        objective_scale=arr(objective_scale), mass=mass, model=cast(problem.model))
+        objective_scale=arr(objective_scale), mass=mass, model=cast(problem.model),
+        objective_sense=arr(problem.sense),
+        mission=None if problem.mission is None else mission_data(problem.mission, arr))
     return data, ModelConfig(nodes=nodes, mass_fn=mass_fn)
 
 
 def limit_rows(n_slips: int) -> np.ndarray:
     """Index into `LIMITS` of each constraint row: wheel_mass, sinkage x n_slips, deformation, torque x n_slips."""
     return np.array([0] + [1] * n_slips + [2] + [3] * n_slips)
+
+
+def problem_rows(problem: Problem) -> np.ndarray:
+    """Index into `problem.limit_names` of each constraint row (single-point or mission order)."""
+    if problem.mission is None:
+        return limit_rows(len(problem.slips))
+    return np.array(mission_rows(len(problem.mission.conditions), len(problem.limit_kinds)))
 
 
 def design_quantities(x: Float[Array, "3"], data: DesignData, config: ModelConfig) -> dict[str, Array]:
@@ -141,20 +163,35 @@ def design_quantities(x: Float[Array, "3"], data: DesignData, config: ModelConfi
     )
 
 
+def mission_design_quantities(x: Float[Array, "3"], data: DesignData, config: ModelConfig) -> dict[str, Array]:
+    """Quantities and raw constraint rows of one design of a mission problem (`mission.mission_quantities`)."""
+    diameter, width, lam = x[0], x[1], x[2]
+    wheel = data.wheel.replace(diameter=diameter, width=width, lam=lam)
+    mass_fn = data.mass if config.mass_fn is None else config.mass_fn
+    mass = jnp.asarray(mass_fn(diameter, width, lam), x.dtype)
+    q = mission_quantities(wheel, data.soil, data.mission, data.limit_values, mass, data.model, config.nodes)
+    q["wheel_mass"] = mass
+    return q
+
+
 def scaled_functions(z: Float[Array, "3"], data: DesignData, config: ModelConfig):
     """(F, quantities): F = [f, g_1..g_m] of the scaled problem at z in [0, 1]^3 (module docstring)."""
     x = data.lower + (data.upper - data.lower) * z
-    q = design_quantities(x, data, config)
-    objective = sum(data.objective_weights[k] * q[name] for k, name in enumerate(OBJECTIVES))
+    if data.mission is None:
+        q = design_quantities(x, data, config)
+        objective = sum(data.objective_weights[k] * q[name] for k, name in enumerate(OBJECTIVES))
+        values = jnp.concatenate([q["wheel_mass"][None], q["sinkage_per_slip"], q["deformation"][None],
+                                  q["torque_per_slip"]])
+        rows = limit_rows(data.slips.shape[0])
+        raw = values / data.limit_values[rows] - 1.0
+    else:
+        q = mission_design_quantities(x, data, config)
+        objective = jnp.dot(data.objective_weights, q.pop("objectives"))
+        raw = q.pop("rows")
+        rows = np.array(mission_rows(data.mission.slopes.shape[0], len(LIMITS) + 2))
     q["objective"] = objective
-    f = -objective / data.objective_scale
-    n = data.slips.shape[0]
-    values = jnp.concatenate([q["wheel_mass"][None], q["sinkage_per_slip"], q["deformation"][None],
-                              q["torque_per_slip"]])
-    rows = limit_rows(n)
-    limit = data.limit_values[rows]
-    mask = data.limit_mask[rows]
-    g = jnp.where(mask > 0, values / limit - 1.0, -1.0)
+    f = -data.objective_sense * objective / data.objective_scale
+    g = jnp.where(data.limit_mask[rows] > 0, raw, -1.0)
     return jnp.concatenate([f[None], g]), q
 
 
@@ -172,19 +209,13 @@ def functions_and_jacobian(z: Float[Array, "3"], data: DesignData, config: Model
     return F, jac, q
 
 
-_SCALARS = ("objective", "drawbar_pull", "drawbar_pull_coefficient", "tractive_efficiency", "wheel_mass",
-            "deformation")
-_PER_SLIP = ("sinkage_per_slip", "torque_per_slip", "drawbar_pull_per_slip", "efficiency_per_slip")
 
 
-def placeholders(n_slips: int, dtype) -> tuple[Array, Array, dict[str, Array]]:
+def placeholders(data: DesignData, config: ModelConfig) -> tuple[Array, Array, dict[str, Array]]:
     """Zero (F, J, quantities) with the structure `functions_and_jacobian` returns (for loop carries)."""
-    m = 1 + len(limit_rows(n_slips))
-    q = {k: jnp.zeros((), dtype) for k in _SCALARS}
-    q.update({k: jnp.zeros((n_slips,), dtype) for k in _PER_SLIP})
-    q["valid"] = jnp.asarray(False)
-    q["status"] = jnp.zeros((), jnp.int32)
-    return jnp.zeros((m,), dtype), jnp.zeros((m, 3), dtype), q
+    z = jnp.zeros((3,), data.lower.dtype)
+    shapes = jax.eval_shape(lambda zz: functions_and_jacobian(zz, data, config), z)
+    return jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), shapes)
 
 
 def _with_value(z, data, config):

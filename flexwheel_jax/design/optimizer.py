@@ -53,16 +53,19 @@ import numpy as np
 import optax
 
 from ..quadrature import DEFAULT_NODES
-from .evaluate import ModelConfig, functions_and_jacobian, limit_rows, placeholders, prepare
-from .problem import LIMIT_UNITS, LIMITS, OBJECTIVE_UNITS, Problem
-from .report import DesignResult, bound_multipliers, limit_multipliers, multiplier_sentences
+from .evaluate import ModelConfig, functions_and_jacobian, placeholders, prepare, problem_rows, scaled_functions
+from .problem import DISPLAY_UNITS, LIMIT_UNITS, LIMITS, LOWER_LIMITS, OBJECTIVE_UNITS, Problem
+from .report import (DesignResult, bound_multipliers, display_objective, limit_multipliers, limit_quantity,
+                     limit_words, mission_fields, multiplier_sentences)
 
-__all__ = ["Options", "evaluate_designs", "optimize", "start_points", "warm_up"]
+__all__ = ["Options", "evaluate_designs", "evaluate_values", "optimize", "start_points", "warm_up"]
 
 _INVALID_MERIT = 1.0e3
 _KICK_Z = 1e-3          # distance (scaled) a variable stuck on a bound is moved inside
 _KICK_GRADIENT = 1e-9   # |dPhi/dz| above which a bound-stuck variable is moved
 _MAX_KICKS = 6
+_MAX_CONFLICT_SIZE = 3  # the infeasibility report searches sets of up to this many limits, then all of them
+_LIMIT_STEP = 1e-5      # relative step of the central differences dg/dL behind the multipliers
 
 
 @dataclasses.dataclass(frozen=True)
@@ -82,6 +85,8 @@ class Options:
         active_tolerance: a limit is reported active when its relative slack is below this.
         nodes: quadrature nodes (front arc; `quadrature.segment_nodes`) passed to `traction_point`.
         seed: offset into the Halton sequence of start points.
+        lanes: vmap width of the compiled kernel (max(starts, lanes) rounded up to a power of 2). Solves
+            with the same width share one compiled kernel (a Pareto front's extremes and its lanes).
     """
 
     starts: int = 8
@@ -99,6 +104,7 @@ class Options:
     active_tolerance: float = 1e-5
     nodes: int = DEFAULT_NODES
     seed: int = 0
+    lanes: int = 0
 
     def replace(self, **changes) -> "Options":
         return dataclasses.replace(self, **changes)
@@ -154,10 +160,11 @@ def _kernel(config: ModelConfig, memory_size: int, path_length: int) -> Callable
         grad_z = jnp.where(valid, grad_z, 2.0 * offset * free)
         return phi, grad_z * dz_dv, grad_z, F, J, q, valid
 
-    def solve(v0, mu, rho, active, objective_weight, max_iter, gradient_tolerance, data):
+    def solve(v0, mu, rho, active, limit_values, objective_weight, max_iter, gradient_tolerance, data):
         dtype = v0.dtype
+        data = data.replace(limit_values=limit_values)     # per lane: the epsilon rows of a Pareto front
         free = (data.upper > data.lower).astype(dtype)
-        F0, J0, q0 = placeholders(data.slips.shape[0], dtype)
+        F0, J0, q0 = placeholders(data, config)
         span = data.upper - data.lower
 
         def design(v):
@@ -238,7 +245,7 @@ def _kernel(config: ModelConfig, memory_size: int, path_length: int) -> Callable
         keys = ("v", "it", "evals", "F", "J", "q", "valid", "path", "phi", "gmax")
         return {k: final[k] for k in keys}
 
-    kernel = jax.jit(jax.vmap(solve, in_axes=(0, 0, 0, 0, None, None, None, None)))
+    kernel = jax.jit(jax.vmap(solve, in_axes=(0, 0, 0, 0, 0, None, None, None, None)))
     _KERNELS[key] = kernel
     return kernel
 
@@ -286,22 +293,44 @@ class _Runner:
         self.data, self.config = prepare(problem, 1.0, options.nodes)
         self.dtype = self.data.lower.dtype
         self.kernel = _kernel(self.config, options.memory_size, options.max_inner + 1)
-        self.rows = limit_rows(len(problem.slips))
+        self.rows = problem_rows(problem)
         self.m = len(self.rows)
-        self.lanes = _padded(options.starts)
+        self.lanes = _padded(max(options.starts, options.lanes))
         self.real = np.arange(self.lanes) < options.starts
         self.evaluations = 0
+        self.sense = problem.sense
+        self.limit_values = np.broadcast_to(np.asarray(self.data.limit_values),
+                                            (self.lanes, len(problem.limit_names))).copy()
 
-    def run(self, v, mu, rho, active, objective_weight, max_iter, data=None, gradient_tolerance=None):
+    def run(self, v, mu, rho, active, objective_weight, max_iter, data=None, gradient_tolerance=None,
+            limit_values=None):
         """One inner solve on every active lane (max_iter = 0: just evaluate at v)."""
         arr = lambda a: jnp.asarray(a, self.dtype)
         tolerance = self.options.gradient_tolerance if gradient_tolerance is None else gradient_tolerance
-        out = self.kernel(arr(v), arr(mu), arr(rho), jnp.asarray(active),
+        values = self.limit_values if limit_values is None else limit_values
+        out = self.kernel(arr(v), arr(mu), arr(rho), jnp.asarray(active), arr(values),
                           arr(objective_weight), jnp.asarray(max_iter, jnp.int32),
                           arr(tolerance), self.data if data is None else data)
         out = jax.device_get(out)
         self.evaluations += int(np.asarray(out["evals"]).sum())
         return out
+
+    def limit_slopes(self, v_lane, limit_values_lane) -> np.ndarray:
+        """dg_j/dL_k(j) of every row with respect to its own limit, by central differences of the
+        compiled functions (all limits stepped at once: each row depends on its own limit only)."""
+        values = np.asarray(limit_values_lane, float)
+        step = _LIMIT_STEP * np.maximum(np.abs(values), 1e-2)
+        lanes = np.broadcast_to(np.asarray(v_lane), (self.lanes, 3)).copy()
+        limits = np.broadcast_to(values, (self.lanes, values.size)).copy()
+        limits[0] += step
+        limits[1] -= step
+        out = self.run(lanes, np.zeros((self.lanes, self.m)), np.ones(self.lanes), np.ones(self.lanes, bool),
+                       1.0, 0, limit_values=limits)
+        F = np.asarray(out["F"])
+        self.evaluations -= self.lanes         # bookkeeping, not part of the optimisation's cost
+        mask = np.asarray(self.data.limit_mask)[self.rows] > 0
+        raw = (F[0, 1:] - F[1, 1:]) / (2.0 * step[self.rows])
+        return np.where(mask, raw, 0.0)
 
     def phase_one(self, v, mask=None):
         """Minimise 1/2 sum_j max(0, g_j)^2 from every start; returns the kernel output and the squared violation."""
@@ -372,6 +401,9 @@ def evaluate_designs(problem: Problem, designs, options: Optional[Options] = Non
     q = {k: np.concatenate([p[k] for p in q_parts]) for k in (q_parts[0] if q_parts else {})}
     valid = q["valid"] & np.isfinite(F).all(axis=1)
     violation = np.maximum(F[:, 1:].max(axis=1, initial=-np.inf), 0.0)
+    if problem.mission is not None:
+        result = dict(q, valid=valid, violation=violation, feasible=valid & (violation <= 0.0))
+        return {k: a.reshape(shape + a.shape[1:]) for k, a in result.items()}
     result = dict(
         objective=q["objective"], drawbar_pull=q["drawbar_pull"],
         drawbar_pull_coefficient=q["drawbar_pull_coefficient"], tractive_efficiency=q["tractive_efficiency"],
@@ -380,6 +412,45 @@ def evaluate_designs(problem: Problem, designs, options: Optional[Options] = Non
         feasible=valid & (violation <= 0.0), sinkage_per_slip=q["sinkage_per_slip"],
         torque_per_slip=q["torque_per_slip"], drawbar_pull_per_slip=q["drawbar_pull_per_slip"])
     return {k: a.reshape(shape + a.shape[1:]) for k, a in result.items()}
+
+
+_VALUE_KERNELS: dict[Any, Callable] = {}
+
+
+def evaluate_values(problem: Problem, designs, options: Optional[Options] = None) -> dict[str, np.ndarray]:
+    """Values only (no Jacobian) of many designs: objective, limit rows and quantities, in one
+    jitted, vmapped function (compiled once per problem shape; no optimiser kernel involved).
+
+    For derivative-free methods (the NSGA-II comparison of `experiments/pareto_vs_nsga2.py`):
+    each design costs one model evaluation without the three forward-mode tangents.
+
+    Args:
+        problem: the design problem. designs: (n, 3) of (D m, B m, lam -), clipped to the bounds.
+        options: only `nodes` matters.
+
+    Returns:
+        numpy arrays over the n designs: `objective` (SI), `constraints` (n, m) the rows g_j <= 0
+        (-1 where a limit is not set), `valid`, `feasible` (valid and every g_j <= 0) and the
+        quantities of `evaluate_designs`.
+    """
+    options = options or Options()
+    data, config = prepare(problem, 1.0, options.nodes)
+    if config not in _VALUE_KERNELS:
+        def one(z, d):
+            F, q = scaled_functions(z, d, config)
+            finite = jnp.all(jnp.isfinite(F))
+            return jnp.where(jnp.isfinite(F), F, 0.0), dict(q, valid=q["valid"] & finite)
+        _VALUE_KERNELS[config] = jax.jit(jax.vmap(one, in_axes=(0, None)))
+    designs = np.asarray(designs, float).reshape(-1, 3)
+    lower, upper = np.asarray(problem.lower), np.asarray(problem.upper)
+    span = np.where(upper > lower, upper - lower, 1.0)
+    z = np.clip((designs - lower) / span, 0.0, 1.0) * (upper > lower)
+    F, q = jax.device_get(_VALUE_KERNELS[config](jnp.asarray(z, data.lower.dtype), data))
+    F = np.asarray(F)
+    q = {k: np.asarray(v) for k, v in q.items()}
+    constraints = F[:, 1:]
+    feasible = q["valid"] & np.all(constraints <= 0.0, axis=1)
+    return dict(q, constraints=constraints, feasible=feasible)
 
 
 def optimize(problem: Problem, options: Optional[Options] = None,
@@ -420,11 +491,14 @@ def optimize(problem: Problem, options: Optional[Options] = None,
         bar.close()
 
 
-def _optimize(problem, options, runner, bar, started):
+def _optimize(problem, options, runner, bar, started, z0=None, per_lane=False):
+    """The multi-start solve; with `per_lane` every lane is its own problem (its own limit values,
+    a Pareto front's epsilon) and a list of one result per real lane is returned."""
     lanes, m = runner.lanes, runner.m
-    z0 = np.zeros((lanes, 3))
-    z0[: options.starts] = start_points(problem, options.starts, options.seed)
-    z0[options.starts:] = z0[0]
+    if z0 is None:
+        z0 = np.zeros((lanes, 3))
+        z0[: options.starts] = start_points(problem, options.starts, options.seed)
+        z0[options.starts:] = z0[0]
     v = np.arcsin(np.sqrt(z0))
 
     # Objective scale S from the starts (one evaluation each).
@@ -432,23 +506,24 @@ def _optimize(problem, options, runner, bar, started):
     valid0 = np.asarray(out["valid"]) & runner.real
     if not valid0.any():
         return _build_invalid_result(problem, out, runner, options, time.perf_counter() - started)
-    objective0 = -np.asarray(out["F"])[:, 0]
+    objective0 = -np.asarray(out["F"])[:, 0]          # sense x objective (S = 1 here)
     scale = float(np.max(np.abs(objective0[valid0])))
     scale = scale if scale > 0 else 1.0
     runner.data = runner.data.replace(objective_scale=jnp.asarray(scale, runner.dtype))
-    bar.update(dict(phase="start", iteration=0, objective=float(np.max(objective0[valid0])),
+    shown = lambda value: display_objective(problem, runner.sense * value)[0]    # display units
+    bar.update(dict(phase="start", iteration=0, objective=shown(float(np.max(objective0[valid0]))),
                     violation=float("nan"), converged=0))
 
     paths = [[problem_design(problem, z0[k])] for k in range(lanes)]
 
     # Phase 1: reach the feasible set from every start (or prove that no start can).
-    if problem.limits:
+    if np.asarray(runner.data.limit_mask).any():
         out, measure, excess = runner.phase_one(v)
         for k in range(lanes):
             paths[k].extend(np.asarray(out["path"][k][1:int(out["it"][k]) + 1]))
         bar.update(dict(phase="phase 1", iteration=0, objective=float("nan"),
                         violation=float(np.min(excess[runner.real])), converged=0))
-        if not np.any((excess <= options.feasibility_tolerance) & np.isfinite(measure)):
+        if not per_lane and not np.any((excess <= options.feasibility_tolerance) & np.isfinite(measure)):
             if not np.isfinite(measure).any():
                 return _build_invalid_result(problem, out, runner, options, time.perf_counter() - started)
             return _infeasible(problem, options, runner, out, measure, v, started)
@@ -491,14 +566,27 @@ def _optimize(problem, options, runner, bar, started):
         objective = -state.F[:, 0] * scale
         feasible = state.valid & (excess <= options.report_feasibility_tolerance) & runner.real
         bar.update(dict(phase="augmented Lagrangian", iteration=outer,
-                        objective=float(np.max(objective[feasible])) if feasible.any() else float("nan"),
+                        objective=shown(float(np.max(objective[feasible]))) if feasible.any() else float("nan"),
                         violation=float(np.min(excess[runner.real])), converged=int(converged.sum())))
         if not active.any():
             break
 
-    return _build_result(problem, options, runner=runner, state=state, mu=mu, rho=rho, kkt=kkt,
-                        converged=converged, scale=scale, paths=paths, outer_iterations=outer,
-                        inner_iterations=inner_iterations, starts=z0, wall_time=time.perf_counter() - started)
+    build = lambda lane: _build_result(
+        problem, options, runner=runner, state=state, mu=mu, rho=rho, kkt=kkt, converged=converged, scale=scale,
+        paths=paths, outer_iterations=outer, inner_iterations=inner_iterations, starts=z0,
+        wall_time=time.perf_counter() - started, lane=lane)
+    if per_lane:
+        return [build(k) for k in np.flatnonzero(runner.real)]
+    return build(None)
+
+
+def _tractions_per_evaluation(problem: Problem) -> int:
+    """Traction evaluations behind one design evaluation: one per slip; for a mission, per condition the
+    slip scan, about 4 root steps, the root and the slip-limit check, plus as many for gradeability."""
+    if problem.mission is None:
+        return len(problem.slips)
+    from ..vehicle import SCAN_POINTS
+    return (len(problem.mission.conditions) + 1) * (SCAN_POINTS + 6)
 
 
 def problem_design(problem: Problem, z) -> np.ndarray:
@@ -521,13 +609,14 @@ def kkt_residuals(v, F, J, mu, data) -> dict[str, np.ndarray]:
 
 def _infeasible(problem, options, runner, out, measure, v, started):
     """Name the minimal sets of limits that cannot be met together; keep the least-violating design."""
-    enabled = [k for k, name in enumerate(LIMITS) if name in problem.limits]
+    names = problem.limit_names
+    enabled = [k for k, name in enumerate(names) if problem.limit_value(name) is not None]
     conflicts: list[tuple[tuple[int, ...], float]] = []
-    for size in range(1, len(enabled)):
+    for size in range(1, min(len(enabled), _MAX_CONFLICT_SIZE + 1)):
         for subset in itertools.combinations(enabled, size):
             if any(set(bad) <= set(subset) for bad, _ in conflicts):
                 continue  # a superset of a conflict is not minimal
-            mask = np.zeros(len(LIMITS))
+            mask = np.zeros(len(names))
             mask[list(subset)] = 1.0
             _, sub_measure, sub_excess = runner.phase_one(v, mask)
             reachable = np.isfinite(sub_measure)
@@ -536,7 +625,7 @@ def _infeasible(problem, options, runner, out, measure, v, started):
     if not conflicts:  # every proper subset can be met: only all of them together cannot
         excess = np.max(np.maximum(np.asarray(out["F"])[:, 1:], 0.0), axis=1)
         conflicts.append((tuple(enabled), float(np.min(excess[np.isfinite(measure)]))))
-    named = [dict(limits=[LIMITS[k] for k in subset], smallest_excess=excess) for subset, excess in conflicts]
+    named = [dict(limits=[names[k] for k in subset], smallest_excess=excess) for subset, excess in conflicts]
     return _build_infeasible_result(problem, options, runner=runner, out=out, measure=measure, v0=v,
                                    conflicts=named, wall_time=time.perf_counter() - started)
 
@@ -572,25 +661,34 @@ def _quantities(q: dict, lane: int) -> dict:
     return {k: np.asarray(v)[lane] for k, v in q.items()}
 
 
-def _limit_table(problem: Problem, F_lane, mu_lane, rows, scale, tolerance) -> tuple[dict, list, dict]:
+def _limit_table(problem: Problem, F_lane, mu_lane, rows, scale, tolerance, slopes=None) -> tuple[dict, list, dict]:
+    """Per named limit: its value, slack, activity and multiplier d objective*/d limit (SI units).
+
+    `slopes` holds dg_j/dL_k of each row j with respect to its own limit (`_Runner.limit_slopes`);
+    the multiplier is -sense S sum_j mu_j dg_j/dL_k (module docstring of `report`).
+    """
     g = np.asarray(F_lane)[1:]
-    multipliers = limit_multipliers(mu_lane, rows, problem, scale) if mu_lane is not None else {}
+    multipliers = (limit_multipliers(mu_lane, rows, problem, scale, slopes)
+                   if mu_lane is not None and slopes is not None else {})
     table, active = {}, []
-    for k, name in enumerate(LIMITS):
-        if name not in problem.limits:
+    for k, name in enumerate(problem.limit_names):
+        limit = problem.limit_value(name)
+        if limit is None:
             continue
         excess = float(np.max(g[rows == k]))
         is_active = excess >= -tolerance
         if is_active:
             active.append(name)
-        table[name] = dict(limit=problem.limits[name], value=problem.limits[name] * (1.0 + excess),
-                           slack=-excess, active=bool(is_active), unit=LIMIT_UNITS[name],
-                           multiplier=multipliers.get(name, math.nan),
-                           violated=bool(excess > 1e-6))
+        table[name] = dict(limit=limit, value=limit_quantity(problem, name, limit, excess),
+                           slack=-excess, active=bool(is_active), unit=LIMIT_UNITS[name.split("[")[0]],
+                           multiplier=multipliers.get(name, math.nan), violated=bool(excess > 1e-6),
+                           lower=name in LOWER_LIMITS)
     return table, active, multipliers
 
 
 def _common_fields(problem: Problem, x, q: dict) -> dict:
+    if problem.mission is not None:
+        return mission_fields(problem, x, q)
     return dict(
         diameter=float(x[0]), width=float(x[1]), lam=float(x[2]), objective=float(q["objective"]),
         drawbar_pull=float(q["drawbar_pull"]), wheel_mass=float(q["wheel_mass"]),
@@ -606,35 +704,44 @@ def _common_fields(problem: Problem, x, q: dict) -> dict:
         problem=problem)
 
 
-def _build_result(problem, options, *, runner, state, mu, rho, kkt, converged, scale, paths,
-                  outer_iterations, inner_iterations, starts, wall_time) -> DesignResult:
-    real = runner.real
-    objective = -state.F[:, 0] * scale
-    excess = kkt["feasibility"]
-    feasible = state.valid & (excess <= options.report_feasibility_tolerance) & real
+def _best_lane(objective, feasible, converged, excess, usable) -> int:
+    """The best feasible lane (sense x objective largest; among 1e-9 near-ties a converged one),
+    else the least-violating usable lane."""
     if feasible.any():
-        # Best feasible objective; among near-ties (1e-9 relative) prefer a converged start.
         best_value = np.max(objective[feasible])
         near = feasible & (objective >= best_value - 1e-9 * abs(best_value))
         pool = near & converged if (near & converged).any() else near
-        lane = int(np.flatnonzero(pool)[np.argmax(objective[pool])])
-    else:
-        candidates = np.where(real & state.valid, excess, np.inf)
-        lane = int(np.argmin(candidates))
+        return int(np.flatnonzero(pool)[np.argmax(objective[pool])])
+    return int(np.argmin(np.where(usable, excess, np.inf)))
+
+
+def _build_result(problem, options, *, runner, state, mu, rho, kkt, converged, scale, paths,
+                  outer_iterations, inner_iterations, starts, wall_time, lane=None) -> DesignResult:
+    real = runner.real
+    objective = -state.F[:, 0] * scale          # sense x objective
+    excess = kkt["feasibility"]
+    feasible = state.valid & (excess <= options.report_feasibility_tolerance) & real
+    if lane is None:
+        lane = _best_lane(objective, feasible, converged, excess, real & state.valid)
+    else:                        # a lane with its own limit values (a Pareto front's epsilon)
+        names = problem.limit_names
+        problem = problem.replace(limits={n: float(runner.limit_values[lane][names.index(n)]) for n in problem.limits})
     z = np.sin(state.v[lane]) ** 2
     x = problem_design(problem, z)
     q = _quantities(state.q, lane)
     rows = runner.rows
+    slopes = runner.limit_slopes(state.v[lane], runner.limit_values[lane])
     table, active, multipliers = _limit_table(problem, state.F[lane], mu[lane], rows, scale,
-                                              options.active_tolerance)
+                                              options.active_tolerance, slopes)
     grad_z = state.J[lane, 0] + mu[lane] @ state.J[lane, 1:]
     bounds_active, bound_values = bound_multipliers(grad_z, z, problem, scale)
     is_feasible = bool(feasible[lane])
     is_converged = bool(converged[lane])
     if is_feasible and is_converged:
         status = "optimal"
-        message = (f"optimum found: {problem.objective} = {float(q['objective']):.6g} "
-                   f"{OBJECTIVE_UNITS[problem.objective]}; active limits: {', '.join(active) or 'none'}")
+        value, unit = display_objective(problem, float(q["objective"]))
+        message = (f"optimum found: {problem.objective} = {value:.6g} {unit}; "
+                   f"active limits: {', '.join(active) or 'none'}")
     elif is_feasible:
         status = "feasible, not converged"
         message = (f"best feasible design after {outer_iterations} iterations; the KKT tolerance was not met "
@@ -646,7 +753,8 @@ def _build_result(problem, options, *, runner, state, mu, rho, kkt, converged, s
     for k in np.flatnonzero(real):
         start_rows.append(dict(start=problem_design(problem, starts[k]).tolist(),
                                end=problem_design(problem, np.sin(state.v[k]) ** 2).tolist(),
-                               objective=float(objective[k]), feasible=bool(feasible[k]),
+                               objective=display_objective(problem, runner.sense * float(objective[k]))[0],
+                               feasible=bool(feasible[k]),
                                converged=bool(converged[k]), violation=float(excess[k]),
                                valid=bool(state.valid[k])))
     return DesignResult(
@@ -660,7 +768,7 @@ def _build_result(problem, options, *, runner, state, mu, rho, kkt, converged, s
                  feasibility_tolerance=options.feasibility_tolerance, penalty=float(rho[lane]),
                  row_multipliers=np.asarray(mu[lane]).tolist(), objective_scale=scale),
         converged=is_converged, inner_iterations=int(inner_iterations[lane]),
-        traction_evaluations=int(runner.evaluations) * len(problem.slips), starts=start_rows,
+        traction_evaluations=int(runner.evaluations) * _tractions_per_evaluation(problem), starts=start_rows,
         path=np.asarray(paths[lane]), wall_time=wall_time)
 
 
@@ -675,28 +783,30 @@ def _build_infeasible_result(problem, options, *, runner, out, measure, v0, conf
     F_all = np.asarray(out["F"])
     start_rows = [dict(start=problem_design(problem, np.sin(v0[k]) ** 2).tolist(),
                        end=problem_design(problem, np.sin(np.asarray(out["v"])[k]) ** 2).tolist(),
-                       objective=float(-F_all[k, 0] * float(runner.data.objective_scale)),
+                       objective=display_objective(problem, -runner.sense * float(F_all[k, 0])
+                                                  * float(runner.data.objective_scale))[0],
                        feasible=False, converged=False,
                        violation=float(np.max(np.maximum(F_all[k, 1:], 0.0))), valid=bool(np.isfinite(measure[k])))
                   for k in np.flatnonzero(runner.real)]
     words = []
     for conflict in conflicts:
         names = conflict["limits"]
-        text = " and ".join(f"{n} <= {problem.limits[n]:g} {LIMIT_UNITS[n]}" for n in names)
-        if len(names) == 1:
+        text = " and ".join(limit_words(problem, n) for n in names)
+        if len(names) == 1 and names[0] in LIMIT_UNITS and names[0] not in LOWER_LIMITS:
             name = names[0]
             best = problem.limits[name] * (1.0 + conflict["smallest_excess"])
-            text += f" (the smallest {name} within the bounds is {best:.4g} {LIMIT_UNITS[name]})"
+            unit, factor = DISPLAY_UNITS.get(name, (LIMIT_UNITS[name], 1.0))
+            text += f" (the smallest {name} within the bounds is {best * factor:.4g} {unit})"
         words.append(text)
     message = ("infeasible: no design within the bounds meets the limits; cannot be met together: "
                + "; ".join(words) + ". The least-violating design is shown (violated: "
                + ", ".join(f"{n} {table[n]['value']:.4g} > {table[n]['limit']:g} {LIMIT_UNITS[n]}"
-                           for n in violated) + ").")
+                           if n in LIMITS else limit_words(problem, n) for n in violated) + ").")
     return DesignResult(
         **_common_fields(problem, x, q), feasible=False, active_limits=[], multipliers={},
         iterations=0, evaluations=int(runner.evaluations), status="infeasible", message=message,
         limits=table, conflicts=conflicts, converged=False, starts=start_rows,
-        traction_evaluations=int(runner.evaluations) * len(problem.slips),
+        traction_evaluations=int(runner.evaluations) * _tractions_per_evaluation(problem),
         path=np.asarray(out["path"][lane][: int(out["it"][lane]) + 1]), wall_time=wall_time,
         violated_limits=violated)
 
@@ -717,5 +827,5 @@ def _build_invalid_result(problem, out, runner, options, wall_time) -> DesignRes
             fields[key] = math.nan
     return DesignResult(**fields, feasible=False, active_limits=[], multipliers={}, iterations=0,
                         evaluations=int(runner.evaluations), status="no valid design", message=message,
-                        traction_evaluations=int(runner.evaluations) * len(problem.slips),
+                        traction_evaluations=int(runner.evaluations) * _tractions_per_evaluation(problem),
                         path=np.asarray([x]), wall_time=wall_time)

@@ -21,11 +21,13 @@ import dataclasses
 import math
 import tomllib
 from pathlib import Path
-from typing import Any, Mapping, Union
+from typing import Any, Mapping, Optional, Union
 
 from ..model import BULLDOZING, CONTACTS, MODEL_RANGES, SINKAGES, TREADS, Model
 from ..params import JLU_M1, REFERENCE_WHEEL, SOIL_RANGES, WHEEL_RANGES, Soil, Wheel
 from .mass import DEFAULT_MASS_MODEL, MassFunction, MassModel
+from .mission import MISSION_LIMITS, MISSION_OBJECTIVES, OBJECTIVE_SENSE, Mission
+from .schema import ProblemError, _range_number, _Reader
 
 __all__ = [
     "OBJECTIVES",
@@ -42,9 +44,15 @@ __all__ = [
 ]
 
 OBJECTIVES = ("drawbar_pull", "drawbar_pull_coefficient", "tractive_efficiency")
-OBJECTIVE_UNITS = {"drawbar_pull": "N", "drawbar_pull_coefficient": "-", "tractive_efficiency": "-"}
+OBJECTIVE_UNITS = {"drawbar_pull": "N", "drawbar_pull_coefficient": "-", "tractive_efficiency": "-",
+                   "mission_energy": "J/m", "total_wheel_mass": "kg", "gradeability": "rad"}
 LIMITS = ("wheel_mass", "sinkage", "deformation", "torque")
-LIMIT_UNITS = {"wheel_mass": "kg", "sinkage": "m", "deformation": "m", "torque": "N·m"}
+LIMIT_UNITS = {"wheel_mass": "kg", "sinkage": "m", "deformation": "m", "torque": "N·m",
+               "gradeability": "rad", "mission_energy": "J/m", "slip_limit": "-"}
+#: Units of objectives and limits in TOML files and printed tables, and the factor from SI.
+DISPLAY_UNITS = {"gradeability": ("deg", 180.0 / math.pi), "mission_energy": ("Wh/km", 1.0 / 3.6)}
+#: Lower limits (value >= limit); every other limit is an upper limit.
+LOWER_LIMITS = ("gradeability",)
 VARIABLES = ("diameter", "width", "lam")
 VARIABLE_UNITS = {"diameter": "m", "width": "m", "lam": "-"}
 SOIL_PRESETS = {"JLU-M-1": JLU_M1}
@@ -54,11 +62,8 @@ _WHEEL_KEYS = ("k1", "k2", "lug_height", "rebound", "rigid")
 _MASS_KEYS = ("hub", "carcass_areal_density", "rim_linear_density")
 _MODEL_CHOICES = {"contact": CONTACTS, "sinkage": SINKAGES, "bulldozing": BULLDOZING, "tread": TREADS}
 _MODEL_KEYS = tuple(_MODEL_CHOICES) + tuple(MODEL_RANGES)
-_SECTIONS = ("soil", "wheel", "load", "objective", "variables", "limits", "mass_model", "model")
-
-
-class ProblemError(ValueError):
-    """A design problem that cannot be set up; the message names the file, section and key."""
+_SECTIONS = ("soil", "wheel", "load", "objective", "variables", "limits", "mass_model", "model", "vehicle",
+             "conditions", "pareto")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -80,6 +85,12 @@ class Problem:
         name: short label used in reports.
         source: the file the problem came from (for messages), if any.
         load_note: how the load was obtained, e.g. "10000 kg x 1.62 m/s^2 / 6 wheels".
+        mission: a `Mission` (vehicle and conditions; `design.mission`) or None. With a mission
+            the loads come from the vehicle (`load` is then its level-ground load m g / N, for
+            reference), `objective` is one of `MISSION_OBJECTIVES`, `slips` is unused, and
+            the limits may include gradeability (rad, a lower limit) and mission_energy (J/m).
+        pareto: for a mission, the two objectives of a Pareto front (`design.pareto`) and its
+            number of points, or None.
     """
 
     soil: Soil
@@ -94,11 +105,18 @@ class Problem:
     name: str = "problem"
     source: str | None = None
     load_note: str = ""
+    mission: Optional[Mission] = None
+    pareto: Optional[tuple[tuple[str, str], int]] = None
 
     def __post_init__(self):
         where = self.source or "Problem"
-        if self.objective not in OBJECTIVES:
-            raise ProblemError(f"{where}: objective = {self.objective!r} is not one of {', '.join(OBJECTIVES)}")
+        allowed = MISSION_OBJECTIVES if self.mission is not None else OBJECTIVES
+        if self.objective not in allowed:
+            kind = "a mission problem" if self.mission is not None else "a single-point problem (no [vehicle])"
+            raise ProblemError(f"{where}: objective = {self.objective!r} is not one of {', '.join(allowed)} "
+                               f"for {kind}")
+        if self.mission is not None and not isinstance(self.mission, Mission):
+            raise ProblemError(f"{where}: mission must be a flexwheel_jax.design.Mission")
         if not isinstance(self.model, Model):
             raise ProblemError(f"{where}: model must be a flexwheel_jax.Model, not {type(self.model).__name__}")
         if not (isinstance(self.load, (int, float)) and math.isfinite(self.load) and self.load > 0):
@@ -119,16 +137,41 @@ class Problem:
             raise ProblemError(f"{where}: unknown design variable(s) {sorted(extra)}; allowed: {', '.join(VARIABLES)}")
         object.__setattr__(self, "bounds", bounds)
         limits = {}
+        names = self.limit_kinds
         for name, value in self.limits.items():
-            if name not in LIMITS:
-                raise ProblemError(f"{where}: unknown limit {name!r}; allowed: {', '.join(LIMITS)}")
+            if name not in names:
+                raise ProblemError(f"{where}: unknown limit {name!r}; allowed: {', '.join(names)}")
             value = float(value)
             if not (math.isfinite(value) and value > 0):
                 raise ProblemError(f"{where}: limit {name} = {value:g} must be a positive number ({LIMIT_UNITS[name]})")
             limits[name] = value
-        object.__setattr__(self, "limits", {k: limits[k] for k in LIMITS if k in limits})
+        object.__setattr__(self, "limits", {k: limits[k] for k in names if k in limits})
+        if self.pareto is not None:
+            _check_pareto(where, self)
         if not callable(self.mass_model):
             raise ProblemError(f"{where}: mass_model must be a MassModel or a function (diameter, width, lam) -> kg")
+
+    @property
+    def sense(self) -> float:
+        """+1 when the objective is maximised, -1 when it is minimised."""
+        return OBJECTIVE_SENSE[self.objective]
+
+    @property
+    def limit_kinds(self) -> tuple[str, ...]:
+        """The limits this kind of problem accepts in `limits`."""
+        return LIMITS + (MISSION_LIMITS if self.mission is not None else ())
+
+    @property
+    def limit_names(self) -> tuple[str, ...]:
+        """Every named limit, in the order of the optimiser's limit vector: `limit_kinds`, then
+        (for a mission) `slip_limit[<condition>]` for each condition (always enforced)."""
+        return self.limit_kinds + (self.mission.limit_names if self.mission is not None else ())
+
+    def limit_value(self, name: str) -> float:
+        """The value of a named limit (SI), or None when the problem does not set it."""
+        if name.startswith("slip_limit["):
+            return self.mission.conditions[self.mission.limit_names.index(name)].slip_limit
+        return self.limits.get(name)
 
     @property
     def free(self) -> tuple[str, ...]:
@@ -154,18 +197,53 @@ class Problem:
         slips = ", ".join(f"{s:g}" for s in self.slips)
         lines = [f"problem  {self.name}" + (f"  ({self.source})" if self.source else ""),
                  f"load     W = {self.load:.6g} N per wheel" + (f"  ({self.load_note})" if self.load_note else ""),
-                 f"soil     gravity {float(self.soil.gravity):g} m/s^2; model {self.model.label}",
-                 f"maximize {self.objective} at slip{'s' if len(self.slips) > 1 else ''} {slips}"
-                 + ("  (averaged)" if len(self.slips) > 1 else "")]
+                 f"soil     gravity {float(self.soil.gravity):g} m/s^2; model {self.model.label}"]
+        if self.mission is None:
+            lines.append(f"maximize {self.objective} at slip{'s' if len(self.slips) > 1 else ''} {slips}"
+                         + ("  (averaged)" if len(self.slips) > 1 else ""))
+        else:
+            lines += _describe_mission(self)
         for name in VARIABLES:
             lo, hi = self.bounds[name]
             unit = VARIABLE_UNITS[name]
             lines.append(f"variable {name:9s} " + (f"fixed at {lo:g} {unit}" if lo == hi else f"in [{lo:g}, {hi:g}] {unit}"))
         for name, value in self.limits.items():
-            lines.append(f"limit    {name:11s} <= {value:g} {LIMIT_UNITS[name]}")
+            unit, factor = DISPLAY_UNITS.get(name, (LIMIT_UNITS[name], 1.0))
+            sign = ">=" if name in LOWER_LIMITS else "<="
+            lines.append(f"limit    {name:11s} {sign} {value * factor:.6g} {unit}")
         if not self.limits:
             lines.append("limits   none")
         return "\n".join(lines)
+
+
+def _describe_mission(problem: "Problem") -> list[str]:
+    mission = problem.mission
+    vehicle = mission.vehicle
+    verb = "maximize" if problem.sense > 0 else "minimize"
+    unit, factor = DISPLAY_UNITS.get(problem.objective, (OBJECTIVE_UNITS[problem.objective], 1.0))
+    lines = [f"vehicle  {float(vehicle.mass):g} kg on {vehicle.wheel_count} wheels, drive efficiency "
+             f"{float(vehicle.drive_efficiency):g}, gradeability at slip {mission.gradeability_slip:g}",
+             f"{verb} {problem.objective} ({unit})"]
+    for condition, share in zip(mission.conditions, mission.shares):
+        lines.append(f"condition {condition.name}: slope {math.degrees(condition.slope):g} deg, tow "
+                     f"{condition.tow:g} N, share {share:.3g}, operating slip <= {condition.slip_limit:g}")
+    if problem.pareto is not None:
+        (first, second), points = problem.pareto
+        lines.append(f"pareto   {first} against {second}, {points} points")
+    return lines
+
+
+def _check_pareto(where: str, problem: "Problem") -> None:
+    if problem.mission is None:
+        raise ProblemError(f"{where}: [pareto] needs a mission problem ([vehicle] and [[conditions]])")
+    (first, second), points = problem.pareto
+    for name in (first, second):
+        if name not in MISSION_OBJECTIVES:
+            raise ProblemError(f"{where}: [pareto] objectives: {name!r} is not one of {', '.join(MISSION_OBJECTIVES)}")
+    if first == second:
+        raise ProblemError(f"{where}: [pareto] objectives: give two different objectives, got {first!r} twice")
+    if not (isinstance(points, int) and 3 <= points <= 256):
+        raise ProblemError(f"{where}: [pareto] points = {points!r} must be an integer in [3, 256]")
 
 
 def _check_variable(where: str, name: str, lo: float, hi: float) -> None:
@@ -208,7 +286,7 @@ def problem_from_dict(data: Mapping[str, Any], source: str = "<problem>", name: 
     top.pop("description", None)
     reader.unknown("", top, _SECTIONS, what="section")
     for section in _SECTIONS:
-        if section in top and not isinstance(top[section], Mapping):
+        if section != "conditions" and section in top and not isinstance(top[section], Mapping):
             raise ProblemError(f"{source}: [{section}] must be a table (a [{section}] section)")
 
     soil = _read_soil(reader, dict(top.get("soil", {})))
@@ -216,54 +294,29 @@ def problem_from_dict(data: Mapping[str, Any], source: str = "<problem>", name: 
     objective_table = dict(top.get("objective", {}))
     model = _read_model(reader, dict(top.get("model", {})), wheel_table, objective_table)
     wheel = _read_wheel(reader, wheel_table, model)
-    load, load_note = _read_load(reader, top, soil)
-    objective, slips = _read_objective(reader, objective_table)
+    mission = None
+    if "vehicle" in top:
+        if "load" in top:
+            raise ProblemError(f"{source}: give either [load] (a single-point problem) or [vehicle] and "
+                               "[[conditions]] (a mission), not both")
+        mission = read_mission(reader, top)
+        load = mission.level_load(float(soil.gravity))
+        load_note = f"level ground: {float(mission.vehicle.mass):g} kg x {float(soil.gravity):g} m/s^2 / " \
+                    f"{mission.vehicle.wheel_count} wheels; each condition sets its own"
+        objective, slips = _read_mission_objective(reader, objective_table), (0.2,)
+    else:
+        for section in ("conditions", "pareto"):
+            if section in top:
+                raise ProblemError(f"{source}: [{section}] needs a mission: add a [vehicle] section")
+        load, load_note = _read_load(reader, top, soil)
+        objective, slips = _read_objective(reader, objective_table)
     bounds = _read_variables(reader, top)
-    limits = _read_limits(reader, dict(top.get("limits", {})))
+    limits = _read_limits(reader, dict(top.get("limits", {})), mission is not None)
     mass = _read_mass(reader, dict(top.get("mass_model", {})))
+    pareto = _read_pareto(reader, top["pareto"]) if "pareto" in top else None
     return Problem(soil=soil, wheel=wheel, load=load, bounds=bounds, objective=objective, slips=slips,
                    model=model, limits=limits, mass_model=mass, name=str(name), source=source,
-                   load_note=load_note)
-
-
-class _Reader:
-    """Typed access to TOML values with errors that name the file, section and key."""
-
-    def __init__(self, source: str):
-        self.source = source
-
-    def fail(self, section: str, key: str, message: str):
-        where = f"[{section}] {key}" if section else key
-        raise ProblemError(f"{self.source}: {where}: {message}")
-
-    def unknown(self, section: str, table: Mapping, allowed, what="key"):
-        for key in table:
-            if key not in allowed:
-                label = f"[{section}] " if section else ""
-                raise ProblemError(f"{self.source}: unknown {what} {label}{key!r}; allowed: {', '.join(allowed)}")
-
-    def number(self, section: str, key: str, value, *, low=None, low_inclusive=True, high=None,
-               high_inclusive=True, unit="") -> float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            self.fail(section, key, f"expected a number ({unit}), got {value!r}")
-        value = float(value)
-        if not math.isfinite(value):
-            self.fail(section, key, f"expected a finite number ({unit}), got {value!r}")
-        bad_low = low is not None and (value < low if low_inclusive else value <= low)
-        bad_high = high is not None and (value > high if high_inclusive else value >= high)
-        if bad_low or bad_high:
-            left = "[" if low_inclusive else "("
-            right = "]" if high_inclusive and high is not None else ")"
-            lo = "-inf" if low is None else f"{low:g}"
-            hi = "inf" if high is None else f"{high:g}"
-            self.fail(section, key, f"{value:g} is outside {left}{lo}, {hi}{right} {unit}".rstrip())
-        return value
-
-
-def _range_number(reader: _Reader, section: str, key: str, value, rng) -> float:
-    lo, hi, lo_in, hi_in, unit = rng
-    return reader.number(section, key, value, low=None if math.isinf(lo) else lo, low_inclusive=lo_in,
-                         high=None if math.isinf(hi) else hi, high_inclusive=hi_in, unit=unit)
+                   load_note=load_note, mission=mission, pareto=pareto)
 
 
 def _preset_key(name: str) -> str:
@@ -413,10 +466,96 @@ def _read_variables(reader: _Reader, top: dict) -> dict[str, tuple[float, float]
     return bounds
 
 
-def _read_limits(reader: _Reader, table: dict) -> dict[str, float]:
-    reader.unknown("limits", table, LIMITS)
-    return {key: reader.number("limits", key, value, low=0.0, low_inclusive=False, unit=LIMIT_UNITS[key])
-            for key, value in table.items()}
+def _read_limits(reader: _Reader, table: dict, mission: bool = False) -> dict[str, float]:
+    """[limits]: SI values, except gradeability (deg) and mission_energy (Wh/km), converted here."""
+    allowed = LIMITS + (MISSION_LIMITS if mission else ())
+    for key in MISSION_LIMITS:
+        if key in table and not mission:
+            reader.fail("limits", key, "is a mission limit: it needs [vehicle] and [[conditions]]")
+    reader.unknown("limits", table, allowed)
+    limits = {}
+    for key, value in table.items():
+        unit, factor = DISPLAY_UNITS.get(key, (LIMIT_UNITS[key], 1.0))
+        high = 45.0 if key == "gradeability" else None
+        limits[key] = reader.number("limits", key, value, low=0.0, low_inclusive=False, high=high, unit=unit) / factor
+    return limits
+
+
+def read_mission(reader: _Reader, top: dict) -> Mission:
+    """[vehicle] and [[conditions]] (degrees for slopes, converted here) as a `Mission`."""
+    from ..vehicle import Vehicle
+    from .mission import MissionCondition
+
+    table = top["vehicle"]
+    if not isinstance(table, Mapping):
+        raise ProblemError(f"{reader.source}: [vehicle] must be a table (a [vehicle] section)")
+    reader.unknown("vehicle", table, ("mass", "wheel_count", "drive_efficiency", "gradeability_slip"))
+    if "mass" not in table:
+        reader.fail("vehicle", "mass", "missing; give the rover's mass in kg")
+    mass = reader.number("vehicle", "mass", table["mass"], low=0.0, low_inclusive=False, unit="kg")
+    count = table.get("wheel_count", 6)
+    if isinstance(count, bool) or not isinstance(count, int) or count < 1:
+        reader.fail("vehicle", "wheel_count", f"expected a positive integer, got {count!r}")
+    efficiency = reader.number("vehicle", "drive_efficiency", table.get("drive_efficiency", 1.0), low=0.0,
+                               low_inclusive=False, high=1.0, unit="-")
+    slip = reader.number("vehicle", "gradeability_slip", table.get("gradeability_slip", 0.4), low=0.0,
+                         low_inclusive=False, high=1.0, high_inclusive=False, unit="-")
+    rows = top.get("conditions")
+    if not isinstance(rows, list) or not rows or not all(isinstance(r, Mapping) for r in rows):
+        raise ProblemError(f"{reader.source}: [[conditions]] is missing: a mission needs one or more "
+                           "[[conditions]] tables (name, slope_deg, tow, share, slip_limit)")
+    conditions = []
+    for k, row in enumerate(rows):
+        section = f"conditions {k + 1}"
+        reader.unknown(section, row, ("name", "slope_deg", "tow", "share", "slip_limit"))
+        name = row.get("name", f"condition_{k + 1}")
+        if not isinstance(name, str) or not name:
+            reader.fail(section, "name", f"expected a non-empty string, got {name!r}")
+        if name in [c.name for c in conditions]:
+            reader.fail(section, "name", f"{name!r} is used by an earlier condition; names must be unique")
+        slope = reader.number(section, "slope_deg", row.get("slope_deg", 0.0), low=0.0, high=45.0, unit="deg")
+        tow = reader.number(section, "tow", row.get("tow", 0.0), low=0.0, unit="N")
+        share = None if "share" not in row else reader.number(section, "share", row["share"], low=0.0, unit="-")
+        limit = reader.number(section, "slip_limit", row.get("slip_limit", 0.95), low=0.0, low_inclusive=False,
+                              high=0.95, unit="-")
+        conditions.append(MissionCondition(name=name, slope=math.radians(slope), tow=tow, share=share,
+                                           slip_limit=limit))
+    shares = [c.share for c in conditions]
+    if any(s is not None for s in shares) and any(s is None for s in shares):
+        missing = shares.index(None)
+        reader.fail(f"conditions {missing + 1}", "share", "missing: give a share for every condition or for none")
+    if all(s is not None for s in shares) and sum(shares) <= 0:
+        reader.fail("conditions 1", "share", "the shares sum to 0; at least one must be positive")
+    vehicle = Vehicle(mass=mass, wheel_count=count, drive_efficiency=efficiency)
+    return Mission(vehicle=vehicle, conditions=tuple(conditions), gradeability_slip=slip)
+
+
+def _read_mission_objective(reader: _Reader, table: dict) -> str:
+    reader.unknown("objective", table, ("minimize", "maximize"))
+    if ("minimize" in table) == ("maximize" in table):
+        reader.fail("objective", "minimize", "give one of minimize = \"mission_energy\" | \"total_wheel_mass\" "
+                    "or maximize = \"gradeability\"")
+    key = "minimize" if "minimize" in table else "maximize"
+    value = table[key]
+    allowed = [n for n in MISSION_OBJECTIVES if (OBJECTIVE_SENSE[n] > 0) == (key == "maximize")]
+    if value not in allowed:
+        reader.fail("objective", key, f"{value!r} is not one of {', '.join(allowed)}")
+    return value
+
+
+def _read_pareto(reader: _Reader, table) -> tuple[tuple[str, str], int]:
+    if not isinstance(table, Mapping):
+        raise ProblemError(f"{reader.source}: [pareto] must be a table")
+    reader.unknown("pareto", table, ("objectives", "points"))
+    names = table.get("objectives")
+    if not (isinstance(names, list) and len(names) == 2 and all(n in MISSION_OBJECTIVES for n in names)
+            and names[0] != names[1]):
+        reader.fail("pareto", "objectives", f"expected two different names of {', '.join(MISSION_OBJECTIVES)}, "
+                    f"got {names!r}")
+    points = table.get("points", 16)
+    if isinstance(points, bool) or not isinstance(points, int) or not 3 <= points <= 256:
+        reader.fail("pareto", "points", f"expected an integer in [3, 256], got {points!r}")
+    return (names[0], names[1]), points
 
 
 def _read_mass(reader: _Reader, table: dict) -> MassModel:

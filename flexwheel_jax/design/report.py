@@ -9,6 +9,14 @@ objective by
 which is what `multipliers` holds ("one more kg of wheel mass is worth X N of drawbar pull").
 A bound reaction, d objective*/d bound, comes from the projected gradient of the Lagrangian:
 for an active upper bound of variable x_i, S (-dL/dz_i) / (upper_i - lower_i) per unit of x_i.
+
+In general (minimised objectives, lower limits, the smooth rows of a mission) the multiplier is
+
+    d objective* / d L_k = -sense S sum_{rows j of limit k} mu_j dg_j/dL_k
+
+with dg_j/dL_k by central differences of the compiled constraint functions (relative step
+1e-5); for g = c/L - 1 that is the formula above (dg/dL = -c/L^2 = -1/L where active).
+Mission objectives and limits are reported in Wh/km (energy) and degrees (gradeability).
 """
 
 from __future__ import annotations
@@ -21,9 +29,11 @@ from typing import Any, Optional, Union
 
 import numpy as np
 
-from .problem import LIMIT_UNITS, LIMITS, VARIABLE_UNITS, VARIABLES, Problem
+from .mission import wh_per_km
+from .problem import DISPLAY_UNITS, LIMIT_UNITS, LOWER_LIMITS, OBJECTIVE_UNITS, VARIABLE_UNITS, VARIABLES, Problem
 
-__all__ = ["DesignResult", "limit_multipliers", "bound_multipliers", "multiplier_sentences"]
+__all__ = ["DesignResult", "limit_multipliers", "bound_multipliers", "multiplier_sentences", "display_objective",
+           "limit_quantity", "limit_words", "mission_fields"]
 
 # (step in the limit's unit, words for one step) used in the sentences.
 _LIMIT_STEPS = {
@@ -31,10 +41,14 @@ _LIMIT_STEPS = {
     "sinkage": (1e-3, "one more mm of allowed sinkage"),
     "deformation": (1e-3, "one more mm of allowed deformation"),
     "torque": (1.0, "one more N·m of motor torque"),
+    "gradeability": (math.radians(1.0), "one more degree of required gradeability"),
+    "mission_energy": (3.6, "one more Wh/km of energy budget"),
+    "slip_limit": (0.01, "0.01 more allowed operating slip"),
 }
 _VARIABLE_STEPS = {"diameter": (1e-3, "1 mm"), "width": (1e-3, "1 mm"), "lam": (0.01, "0.01")}
 _OBJECTIVE_WORDS = {"drawbar_pull": "N of drawbar pull", "drawbar_pull_coefficient": "of drawbar pull coefficient",
-                    "tractive_efficiency": "of tractive efficiency"}
+                    "tractive_efficiency": "of tractive efficiency", "mission_energy": "Wh/km of mission energy",
+                    "total_wheel_mass": "kg of total wheel mass", "gradeability": "deg of gradeability"}
 
 
 @dataclasses.dataclass
@@ -73,6 +87,12 @@ class DesignResult:
             together (with the smallest relative excess reachable for each set).
         violated_limits: limits the (least-violating) design exceeds.
         wall_time: seconds, including compilation on a first call.
+        total_wheel_mass: N x wheel mass (kg), mission problems only.
+        mission_energy: share-weighted energy per distance (Wh/km), mission problems only.
+        gradeability: steepest slope climbed at the gradeability slip (deg), mission problems only.
+        conditions: per mission condition: name, slope_deg, load (N per wheel), required_pull
+            (N per wheel), operating_slip, sinkage (m), torque (N m), energy (Wh/km), flags.
+        (For a mission problem `objective` is in the display unit, Wh/km, kg or deg.)
         problem: the `Problem` (not serialised; its summary is).
     """
 
@@ -110,6 +130,10 @@ class DesignResult:
     conflicts: list = dataclasses.field(default_factory=list)
     violated_limits: list = dataclasses.field(default_factory=list)
     wall_time: float = math.nan
+    total_wheel_mass: float = math.nan
+    mission_energy: float = math.nan
+    gradeability: float = math.nan
+    conditions: list = dataclasses.field(default_factory=list)
     problem: Optional[Problem] = dataclasses.field(default=None, repr=False)
 
     @property
@@ -127,6 +151,7 @@ class DesignResult:
         if self.problem is not None:
             p = self.problem
             out["problem"] = dict(name=p.name, source=p.source, load=p.load, load_note=p.load_note,
+                                  kind="single point" if p.mission is None else "mission",
                                   objective=p.objective, slips=list(p.slips), model=dict(p.model.choices(), **{
                                       f: float(getattr(p.model, f)) for f in ("a0", "a1", "lug_effect")}),
                                   bounds={k: list(v) for k, v in p.bounds.items()}, limits=dict(p.limits),
@@ -147,10 +172,14 @@ class DesignResult:
         lines = []
         title = f"wheel sizing: {p.name if p else ''}   status: {self.status}"
         lines += [title, "=" * len(title)]
-        if p is not None:
+        if p is not None and p.mission is None:
             slips = ", ".join(f"{s:g}" for s in p.slips)
             lines.append(f"maximize {p.objective} at slip {slips} (model {p.model.label}); "
                          f"W = {p.load:.6g} N per wheel" + (f" ({p.load_note})" if p.load_note else ""))
+        elif p is not None:
+            vehicle = p.mission.vehicle
+            lines.append(f"{'maximize' if p.sense > 0 else 'minimize'} {p.objective} (model {p.model.label}); "
+                         f"{float(vehicle.mass):g} kg rover on {vehicle.wheel_count} wheels")
         lines.append(self.message)
         lines.append("")
         lines.append(f"{'variable':<12}{'value':>12}  {'unit':<5}{'bounds':<18}note")
@@ -169,24 +198,32 @@ class DesignResult:
         lines.append("")
         lines.append(f"{'quantity':<26}{'value':>12}  {'unit':<5}{'limit':>10}{'slack':>9}  multiplier")
         obj_unit = self.objective_unit
-        rows = [("drawbar_pull", self.drawbar_pull, "N"),
-                ("drawbar_pull_coefficient", self.drawbar_pull_coefficient, "-"),
-                ("tractive_efficiency", self.tractive_efficiency, "-"),
-                ("wheel_mass", self.wheel_mass, "kg"), ("sinkage", self.sinkage, "m"),
-                ("deformation", self.deformation, "m"), ("torque", self.torque, "N·m")]
-        for name, value, unit in rows:
+        for name, value, unit in self._quantity_rows():
             mark = " *" if name == self.objective_name else ""
             limit, slack, mult = "", "", ""
             if name in self.limits:
                 info = self.limits[name]
-                limit = f"{info['limit']:.5g}"
+                kind = name.split("[")[0]
+                display, factor = DISPLAY_UNITS.get(kind, (LIMIT_UNITS[kind], 1.0))
+                objective_factor = display_objective(p, 1.0)[0] if p is not None else 1.0
+                limit = f"{info['limit'] * factor:.5g}"
                 slack = f"{100 * info['slack']:.2f}%" if abs(info["slack"]) >= 5e-5 else "0.00%"
                 if info.get("violated"):
                     mult = "VIOLATED"
                 elif info["active"]:
-                    mult = f"active: {info['multiplier']:.4g} {obj_unit}/{LIMIT_UNITS[name]}"
+                    mult = f"active: {info['multiplier'] * objective_factor / factor:.4g} {obj_unit}/{display}"
             lines.append(f"{name + mark:<26}{value:>12.6g}  {unit:<5}{limit:>10}{slack:>9}  {mult}")
         lines.append("(* objective)")
+        if self.conditions:
+            lines.append("")
+            lines.append(f"{'condition':<16}{'slope':>7}{'load':>9}{'pull':>9}{'slip':>8}{'sinkage':>9}"
+                         f"{'torque':>9}{'energy':>9}  flags")
+            lines.append(f"{'':<16}{'deg':>7}{'N':>9}{'N':>9}{'-':>8}{'m':>9}{'N·m':>9}{'Wh/km':>9}")
+            for c in self.conditions:
+                words = "; ".join(c["flag_words"]) if c["flags"] else ""
+                lines.append(f"{c['name']:<16}{c['slope_deg']:>7.3g}{c['load']:>9.5g}{c['required_pull']:>9.4g}"
+                             f"{c['operating_slip']:>8.4f}{c['sinkage']:>9.4f}{c['torque']:>9.5g}"
+                             f"{c['energy']:>9.5g}  {words}")
         if self.multiplier_sentences:
             lines.append("")
             lines += [f"  {s}" for s in self.multiplier_sentences]
@@ -206,14 +243,40 @@ class DesignResult:
                      f"{len(self.starts)} starts), {self.wall_time:.2f} s")
         return "\n".join(lines)
 
+    def _quantity_rows(self) -> list[tuple[str, float, str]]:
+        """(name, value, unit) of the quantity table: single-point or mission quantities."""
+        if self.problem is None or self.problem.mission is None:
+            return [("drawbar_pull", self.drawbar_pull, "N"),
+                    ("drawbar_pull_coefficient", self.drawbar_pull_coefficient, "-"),
+                    ("tractive_efficiency", self.tractive_efficiency, "-"),
+                    ("wheel_mass", self.wheel_mass, "kg"), ("sinkage", self.sinkage, "m"),
+                    ("deformation", self.deformation, "m"), ("torque", self.torque, "N·m")]
+        rows = [("mission_energy", self.mission_energy, "Wh/km"), ("total_wheel_mass", self.total_wheel_mass, "kg"),
+                ("gradeability", self.gradeability, "deg"), ("wheel_mass", self.wheel_mass, "kg"),
+                ("sinkage", self.sinkage, "m"), ("deformation", self.deformation, "m"),
+                ("torque", self.torque, "N·m")]
+        rows += [(f"slip_limit[{c['name']}]", c["operating_slip"], "-") for c in self.conditions]
+        return rows
+
     def __str__(self) -> str:
         return self.table()
 
 
 def _limit_words(name: str, problem: Optional[Problem]) -> str:
-    if problem is None or name not in problem.limits:
+    """A limit in words, "sinkage <= 0.045 m", "gradeability >= 20 deg", "slip_limit[wall] <= 0.5"."""
+    if problem is None or problem.limit_value(name) is None:
         return name
-    return f"{name} <= {problem.limits[name]:g} {LIMIT_UNITS[name]}"
+    kind = name.split("[")[0]
+    unit, factor = DISPLAY_UNITS.get(kind, (LIMIT_UNITS[kind], 1.0))
+    if kind == "slip_limit":
+        return f"operating slip in {name[len(kind) + 1:-1]} <= {problem.limit_value(name):g}"
+    sign = ">=" if name in LOWER_LIMITS else "<="
+    return f"{name} {sign} {problem.limit_value(name) * factor:g} {unit}"
+
+
+def limit_words(problem: Optional[Problem], name: str) -> str:
+    """A limit in words (see `_limit_words`)."""
+    return _limit_words(name, problem)
 
 
 def _plain(value):
@@ -233,14 +296,57 @@ def _plain(value):
     return value
 
 
-def limit_multipliers(row_multipliers, rows, problem: Problem, scale: float) -> dict[str, float]:
-    """d objective*/d L_k = S sum_{rows of k} mu_j / L_k for every limit of the problem."""
+def limit_multipliers(row_multipliers, rows, problem: Problem, scale: float, slopes) -> dict[str, float]:
+    """d objective*/d L_k = -sense S sum_{rows j of k} mu_j dg_j/dL_k (SI units) for every set limit."""
     mu = np.asarray(row_multipliers, float)
+    slopes = np.asarray(slopes, float)
+    rows = np.asarray(rows)
     out = {}
-    for k, name in enumerate(LIMITS):
-        if name in problem.limits:
-            out[name] = float(scale * mu[np.asarray(rows) == k].sum() / problem.limits[name])
+    for k, name in enumerate(problem.limit_names):
+        if problem.limit_value(name) is not None:
+            out[name] = float(-problem.sense * scale * np.sum(mu[rows == k] * slopes[rows == k]))
     return out
+
+
+def display_objective(problem: Problem, value: float) -> tuple[float, str]:
+    """The objective in its display unit (Wh/km, deg; SI otherwise) and that unit."""
+    unit, factor = DISPLAY_UNITS.get(problem.objective, (OBJECTIVE_UNITS[problem.objective], 1.0))
+    return value * factor, unit
+
+
+def limit_quantity(problem: Problem, name: str, limit: float, excess: float) -> float:
+    """The limited quantity from its row's excess: L (1 + g) for upper ratio rows, L (1 - g) for a lower
+    one; for the smooth rows (gradeability, slip limits) the limit itself, shifted by the row's value."""
+    if name in LOWER_LIMITS:
+        return limit * (1.0 - excess) if name != "gradeability" else limit
+    if name.startswith("slip_limit["):
+        return limit
+    return limit * (1.0 + excess)
+
+
+def mission_fields(problem: Problem, x, q: dict) -> dict:
+    """The DesignResult fields of a mission design (display units for energy and gradeability)."""
+    mission = problem.mission
+    conditions = []
+    from .. import status as st
+    for k, condition in enumerate(mission.conditions):
+        flags = int(q["condition_status"][k])
+        conditions.append(dict(
+            name=condition.name, slope_deg=math.degrees(condition.slope), tow=condition.tow,
+            share=mission.shares[k], load=float(q["condition_load"][k]),
+            required_pull=float(q["required_pull"][k]), operating_slip=float(q["operating_slip"][k]),
+            slip_limit=condition.slip_limit, sinkage=float(q["condition_sinkage"][k]),
+            torque=float(q["condition_torque"][k]), deformation=float(q["condition_deformation"][k]),
+            drawbar_pull=float(q["condition_drawbar_pull"][k]), energy=wh_per_km(q["condition_energy"][k]),
+            flags=flags, flag_words=st.describe(flags)))
+    value, unit = display_objective(problem, float(q["objective"]))
+    return dict(
+        diameter=float(x[0]), width=float(x[1]), lam=float(x[2]), objective=value,
+        drawbar_pull=float(np.max(q["condition_drawbar_pull"])), wheel_mass=float(q["wheel_mass"]),
+        sinkage=float(np.max(q["condition_sinkage"])), deformation=float(np.max(q["condition_deformation"])),
+        torque=float(np.max(q["condition_torque"])), objective_name=problem.objective, objective_unit=unit,
+        total_wheel_mass=float(q["total_wheel_mass"]), mission_energy=wh_per_km(q["mission_energy"]),
+        gradeability=math.degrees(float(q["gradeability"])), conditions=conditions, problem=problem)
 
 
 def bound_multipliers(grad_z, z, problem: Problem, scale: float, tolerance: float = 1e-6):
@@ -261,20 +367,26 @@ def bound_multipliers(grad_z, z, problem: Problem, scale: float, tolerance: floa
 
 
 def multiplier_sentences(problem: Problem, multipliers: dict, active: list, bounds: dict) -> list[str]:
-    """The multipliers in words, e.g. "one more kg of wheel mass is worth 41.2 N of drawbar pull"."""
+    """The multipliers in words, e.g. "one more kg of wheel mass is worth 41.2 N of drawbar pull"
+    (maximised objectives) or "one more kg of wheel mass changes mission_energy by -12 Wh/km"."""
     words = _OBJECTIVE_WORDS[problem.objective]
+    factor, _ = display_objective(problem, 1.0)
     sentences = []
     for name in active:
-        step, phrase = _LIMIT_STEPS[name]
-        worth = multipliers[name] * step
-        extra = ""
-        if problem.objective == "drawbar_pull_coefficient":
-            extra = f" ({worth * problem.load:.4g} N of drawbar pull)"
-        sentences.append(f"{phrase} is worth {worth:.4g} {words}{extra}")
+        kind = name.split("[")[0]
+        step, phrase = _LIMIT_STEPS[kind]
+        if kind == "slip_limit":
+            phrase += f" in {name[len(kind) + 1:-1]}"
+        worth = multipliers[name] * step * factor
+        if problem.sense > 0:
+            extra = f" ({worth * problem.load:.4g} N of drawbar pull)" if problem.objective == "drawbar_pull_coefficient" else ""
+            sentences.append(f"{phrase} is worth {worth:.4g} {words}{extra}")
+        else:
+            sentences.append(f"{phrase} changes {problem.objective} by {worth:+.4g} {words.split(' of ')[0]}")
     for key, value in bounds.items():
         name, side = key.rsplit("_", 1)
         step, phrase = _VARIABLE_STEPS[name]
         direction = "raising the upper" if side == "upper" else "lowering the lower"
-        sentences.append(f"{direction} bound of {name} by {phrase} is worth "
-                         f"{value * step:.4g} {words}")
+        verb = "is worth" if problem.sense > 0 else "would save"
+        sentences.append(f"{direction} bound of {name} by {phrase} {verb} {value * step * factor:.4g} {words}")
     return sentences

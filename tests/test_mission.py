@@ -1,0 +1,308 @@
+"""Mission problems and Pareto fronts (issue 10, items 2 and 3).
+
+Every optimisation here uses the default mission problem with the lyasko sinkage
+(`helpers.fast_mission_text`: same shapes, a third of the compile time of the equilibrium
+sinkage), 8 lanes, so one compiled kernel serves the module; grids go through the value-only
+kernel (`evaluate_values`). The script test runs the same problem and shapes, so it loads the
+kernels from the run's compilation cache.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import flexwheel_jax as fw
+import flexwheel_jax.design as fwd
+from helpers import fast_mission_text
+
+ROOT = Path(__file__).resolve().parents[1]
+MISSION = ROOT / "optimize" / "problems" / "pressurized_rover_mission.toml"
+OPTIONS = fwd.Options(starts=8)
+
+
+@pytest.fixture(scope="module")
+def fast_file(tmp_path_factory):
+    path = tmp_path_factory.mktemp("mission") / "mission_lyasko.toml"
+    path.write_text(fast_mission_text())
+    return path
+
+
+@pytest.fixture(scope="module")
+def problem(fast_file):
+    return fwd.load_problem(fast_file)
+
+
+@pytest.fixture(scope="module")
+def optimum(problem):
+    return fwd.optimize(problem, OPTIONS)
+
+
+@pytest.fixture(scope="module")
+def front(problem):
+    return fwd.pareto_front(problem, OPTIONS, points=6)
+
+
+def _write(tmp_path, text: str) -> Path:
+    path = tmp_path / "mission.toml"
+    path.write_text(text)
+    return path
+
+
+def _mission_text(**replace) -> str:
+    text = MISSION.read_text()
+    for old, new in replace.items():
+        assert old in text, old
+        text = text.replace(old, new)
+    return text
+
+
+# ----------------------------------------------------------------------------- schema
+
+
+def test_default_mission_problem_reads():
+    problem = fwd.load_problem(MISSION)
+    assert problem.model.sinkage == "equilibrium" and problem.model.bulldozing == "none"
+    assert problem.mission is not None and problem.objective == "mission_energy" and problem.sense == -1.0
+    assert problem.mission.names == ("level", "crater_wall")
+    assert problem.mission.shares == pytest.approx((0.8, 0.2))
+    assert problem.mission.conditions[1].slope == pytest.approx(math.radians(15.0))
+    assert problem.limits["gradeability"] == pytest.approx(math.radians(20.0))
+    assert problem.limit_names[-2:] == ("slip_limit[level]", "slip_limit[crater_wall]")
+    assert problem.pareto == (("total_wheel_mass", "mission_energy"), 16)
+    assert "condition crater_wall: slope 15 deg" in problem.describe()
+
+
+@pytest.mark.parametrize("change, words", [
+    (("[vehicle]", "[load]\nwheel_load = 2700.0\n\n[vehicle]"), "give either [load]"),
+    (("slope_deg = 15.0", "slope_deg = 60.0"), "[conditions 2] slope_deg: 60 is outside [0, 45] deg"),
+    (("slip_limit = 0.4 ", "slip_limit = 1.2 "), "[conditions 2] slip_limit: 1.2 is outside (0, 0.95]"),
+    (("share = 0.2", "shar = 0.2"), "unknown key [conditions 2] 'shar'"),
+    (("share = 0.2", ""), "[conditions 2] share: missing"),
+    (('minimize = "mission_energy"', 'minimize = "gradeability"'), "[objective] minimize: 'gradeability' is not one of"),
+    (('minimize = "mission_energy"', 'maximize = "drawbar_pull"'), "[objective] maximize: 'drawbar_pull' is not one of gradeability"),
+    (("gradeability = 20.0 ", "gradeability = 50.0 "), "[limits] gradeability: 50 is outside (0, 45] deg"),
+    (("wheel_count = 6", "wheel_count = 0"), "[vehicle] wheel_count: expected a positive integer, got 0"),
+    (("drive_efficiency = 0.8", "drive_efficiency = 1.5"), "[vehicle] drive_efficiency: 1.5 is outside (0, 1]"),
+    (('objectives = ["total_wheel_mass", "mission_energy"]', 'objectives = ["mission_energy", "mission_energy"]'),
+     "[pareto] objectives: expected two different names"),
+    (("points = 16", "points = 2"), "[pareto] points: expected an integer in [3, 256], got 2"),
+    (('name = "crater_wall"', 'name = "level"'), "[conditions 2] name: 'level' is used by an earlier condition"),
+])
+def test_mission_schema_errors_name_the_key(tmp_path, change, words):
+    path = _write(tmp_path, _mission_text(**{change[0]: change[1]}))
+    with pytest.raises(fwd.ProblemError) as error:
+        fwd.load_problem(path)
+    assert str(path) in str(error.value) and words in str(error.value)
+
+
+def test_mission_limits_need_a_vehicle(tmp_path):
+    text = (ROOT / "optimize" / "problems" / "pressurized_rover.toml").read_text()
+    path = _write(tmp_path, text.replace("torque = 1500.0 ", "gradeability = 20.0\ntorque = 1500.0 "))
+    with pytest.raises(fwd.ProblemError, match=r"\[limits\] gradeability: is a mission limit"):
+        fwd.load_problem(path)
+    path = _write(tmp_path, text + "\n[pareto]\nobjectives = [\"total_wheel_mass\", \"mission_energy\"]\n")
+    with pytest.raises(fwd.ProblemError, match=r"\[pareto\] needs a mission"):
+        fwd.load_problem(path)
+
+
+def test_conditions_are_required(tmp_path):
+    text = _mission_text()
+    text = text[: text.index("[[conditions]]")] + text[text.index("[objective]"):]
+    with pytest.raises(fwd.ProblemError, match=r"\[\[conditions\]\] is missing"):
+        fwd.load_problem(_write(tmp_path, text))
+
+
+# ----------------------------------------------------------------------------- quantities
+
+
+def test_mission_quantities_match_the_vehicle_functions(problem, optimum):
+    """The design path (one vmapped root solve) against fw.operating_point / fw.gradeability."""
+    wheel = problem.wheel.replace(diameter=optimum.diameter, width=optimum.width, lam=optimum.lam)
+    vehicle = problem.mission.vehicle
+    energies = []
+    for condition, row in zip(problem.mission.conditions, optimum.conditions):
+        point = fw.operating_point(wheel, problem.soil, vehicle, fw.Condition(slope=condition.slope), problem.model)
+        assert int(point.status) == row["flags"]
+        assert float(point.slip) == pytest.approx(row["operating_slip"], rel=1e-10, abs=1e-13)
+        assert float(point.traction.torque) == pytest.approx(row["torque"], rel=1e-10)
+        assert float(point.traction.sinkage) == pytest.approx(row["sinkage"], rel=1e-10)
+        # e = N T / (r (1 - i) eta), in Wh/km
+        energy = 6 * row["torque"] / (0.5 * optimum.diameter * (1 - row["operating_slip"]) * 0.8) / 3.6
+        assert row["energy"] == pytest.approx(energy, rel=1e-12)
+        energies.append(row["energy"])
+    assert optimum.mission_energy == pytest.approx(0.8 * energies[0] + 0.2 * energies[1], rel=1e-12)
+    grade = fw.gradeability(wheel, problem.soil, vehicle, problem.model, slip=0.4)
+    assert math.degrees(float(grade.slope)) == pytest.approx(optimum.gradeability, rel=1e-10)
+    assert optimum.total_wheel_mass == pytest.approx(6 * optimum.wheel_mass, rel=1e-14)
+
+
+def test_slip_limit_row_is_the_operating_slip_limit(problem):
+    """DP(L; W) >= F exactly where the operating slip is <= L (the smooth row's meaning)."""
+    rng = np.random.default_rng(3)
+    designs = rng.uniform(problem.lower, problem.upper, (64, 3))
+    tight = problem.replace(mission=fwd.Mission(
+        vehicle=problem.mission.vehicle, conditions=tuple(
+            fwd.MissionCondition(name=c.name, slope=c.slope, share=c.share, slip_limit=lim)
+            for c, lim in zip(problem.mission.conditions, (0.01, 0.03))),
+        gradeability_slip=0.4))
+    values = fwd.evaluate_values(tight, designs)
+    rows = values["constraints"][:, -2:]
+    slips = values["operating_slip"]
+    ok = values["valid"]
+    limits = np.array([0.01, 0.03])
+    assert ok.all()
+    # away from the boundary (where the rounding of either side could flip it) the signs agree
+    clear = np.abs(slips - limits) > 1e-6
+    assert clear.mean() > 0.9
+    assert np.array_equal((rows <= 0)[clear], (slips <= limits)[clear])
+    assert 0 < (slips <= limits).sum() < slips.size          # both kinds occur
+
+
+# ----------------------------------------------------------------------------- optimum
+
+
+def test_mission_optimum_against_a_dense_grid(problem, optimum):
+    assert optimum.status == "optimal" and optimum.feasible
+    D, B, L = (np.linspace(lo, hi, n) for (lo, hi), n in zip((problem.bounds[v] for v in fwd.VARIABLES), (41, 15, 13)))
+    grid = np.stack(np.meshgrid(D, B, L, indexing="ij"), -1).reshape(-1, 3)
+    values = fwd.evaluate_values(problem, grid)
+    best = np.min(np.where(values["feasible"], values["mission_energy"], np.inf)) / 3.6
+    assert np.isfinite(best)
+    # no feasible grid design beats the optimum; the optimum is within the grid's resolution of the best
+    assert optimum.mission_energy <= best * (1 + 1e-9)
+    assert optimum.mission_energy >= best * (1 - 0.01)
+    assert optimum.limits["wheel_mass"]["active"]
+
+
+def test_mission_multiplier_against_reoptimisation(problem, optimum):
+    """d energy*/d wheel-mass budget from the multiplier against central re-optimisation."""
+    step = 0.05
+    up = fwd.optimize(problem.replace(limits=dict(problem.limits, wheel_mass=30.0 + step)), OPTIONS)
+    down = fwd.optimize(problem.replace(limits=dict(problem.limits, wheel_mass=30.0 - step)), OPTIONS)
+    slope_wh = (up.mission_energy - down.mission_energy) / (2 * step)                 # Wh/km per kg
+    multiplier_wh = optimum.multipliers["wheel_mass"] / 3.6
+    assert multiplier_wh < 0
+    assert multiplier_wh == pytest.approx(slope_wh, rel=2e-3)
+    assert any("one more kg of wheel mass changes mission_energy by" in s for s in optimum.multiplier_sentences)
+
+
+def test_mission_result_json_fields(optimum, tmp_path):
+    payload = json.loads(optimum.to_json(tmp_path / "r.json"))
+    for key in ("total_wheel_mass", "mission_energy", "gradeability", "conditions"):
+        assert key in payload
+    row = payload["conditions"][1]
+    assert set(row) >= {"name", "slope_deg", "load", "required_pull", "operating_slip", "sinkage", "torque",
+                        "energy", "flags"}
+    assert row["name"] == "crater_wall" and row["slope_deg"] == pytest.approx(15.0)
+    assert row["load"] == pytest.approx(10000 * 1.62 * math.cos(math.radians(15)) / 6, rel=1e-12)
+    assert row["required_pull"] == pytest.approx(10000 * 1.62 * math.sin(math.radians(15)) / 6, rel=1e-12)
+    assert payload["objective_unit"] == "Wh/km"
+    assert "crater_wall" in optimum.table()
+
+
+def test_infeasible_mission_names_the_conflicting_limits(problem):
+    hard = problem.replace(limits=dict(problem.limits, gradeability=math.radians(44.0), wheel_mass=20.0))
+    result = fwd.optimize(hard, OPTIONS)
+    assert result.status == "infeasible" and not result.feasible
+    assert result.conflicts
+    named = {n for c in result.conflicts for n in c["limits"]}
+    assert "gradeability" in named
+    assert "cannot be met together" in result.message and "gradeability >= 44 deg" in result.message
+
+
+def test_stalled_condition_is_an_unmet_slip_limit_not_a_crash(problem):
+    """An 80 deg wall stalls every wheel in the box: the report says so, nothing raises."""
+    steep = problem.replace(mission=fwd.Mission(
+        vehicle=problem.mission.vehicle, conditions=(
+            problem.mission.conditions[0],
+            fwd.MissionCondition(name="cliff", slope=math.radians(80.0), share=0.2, slip_limit=0.4)),
+        gradeability_slip=0.4))
+    result = fwd.optimize(steep, OPTIONS)
+    assert not result.feasible
+    assert any("slip_limit[cliff]" in c["limits"] for c in result.conflicts)
+    cliff = result.conditions[1]
+    assert cliff["flags"] & fw.status.STALLED
+
+
+# ----------------------------------------------------------------------------- Pareto
+
+
+def test_pareto_front_is_non_dominated_and_monotone(front):
+    values = front.values()
+    assert len(values) >= 5
+    assert fwd.non_dominated(front.minimisation_values()).all()
+    order = np.argsort(values[:, 1])
+    assert np.all(np.diff(values[order, 1]) > 0) and np.all(np.diff(values[order, 0]) < 0)
+    assert all(p["feasible"] for p in front.points)
+
+
+def test_pareto_trade_off_slope_matches_the_front(front):
+    """The epsilon multiplier dA*/deps against the secant of neighbouring front points."""
+    points = front.points
+    for k in range(1, len(points) - 1):
+        p = points[k]
+        if p["trade_off"] is None:
+            continue
+        left, right = points[k - 1], points[k + 1]
+        secant_left = (p["total_wheel_mass"] - left["total_wheel_mass"]) / (p["mission_energy"] - left["mission_energy"])
+        secant_right = (right["total_wheel_mass"] - p["total_wheel_mass"]) / (right["mission_energy"] - p["mission_energy"])
+        # a convex front: the tangent slope lies between the two secants (2 % margin for their rounding)
+        low, high = sorted((secant_left, secant_right))
+        assert low - 0.02 * abs(low) <= p["trade_off"] <= high + 0.02 * abs(high)
+
+
+def test_pareto_extremes_are_the_single_objective_optima(problem, front, optimum):
+    energies = front.values()[:, 1]
+    assert energies.min() == pytest.approx(optimum.mission_energy, rel=1e-7)
+    lightest = fwd.optimize(problem.replace(objective="total_wheel_mass"), OPTIONS)
+    assert front.values()[:, 0].min() == pytest.approx(lightest.total_wheel_mass, rel=1e-7)
+
+
+def test_hypervolume_2d():
+    points = np.array([[1.0, 3.0], [2.0, 2.0], [3.0, 1.0], [2.5, 2.5]])
+    # staircase area against (4, 4): 3*1 + 2*1 + 1*1
+    assert fwd.hypervolume_2d(points, [4.0, 4.0]) == pytest.approx(6.0)
+    assert fwd.hypervolume_2d(points[:1], [0.5, 4.0]) == 0.0
+    assert fwd.non_dominated(points).tolist() == [True, True, True, False]
+
+
+def test_pareto_outputs(front, tmp_path):
+    front.to_json(tmp_path / "f.json")
+    front.to_csv(tmp_path / "f.csv")
+    payload = json.loads((tmp_path / "f.json").read_text())
+    assert payload["objectives"] == ["total_wheel_mass", "mission_energy"]
+    assert payload["units"] == ["kg", "Wh/km"]
+    assert len(payload["points"]) == len(front.points)
+    lines = (tmp_path / "f.csv").read_text().splitlines()
+    assert lines[0].startswith("total_wheel_mass (kg),mission_energy (Wh/km)")
+    assert len(lines) == 1 + len(front.points)
+
+
+def test_pareto_needs_a_mission():
+    single = fwd.load_problem(ROOT / "optimize" / "problems" / "pressurized_rover.toml")
+    with pytest.raises(fwd.ProblemError, match="needs a mission"):
+        fwd.pareto_front(single)
+
+
+def test_size_wheel_mission_script(tmp_path, fast_file):
+    out = tmp_path / "mission.json"
+    run = subprocess.run([sys.executable, str(ROOT / "optimize" / "size_wheel.py"), str(fast_file), "--json", str(out),
+                          "--plot", str(tmp_path / "mission.png"), "--points", "5", "--grid", "9", "--quiet"],
+                         capture_output=True, text=True, timeout=900)
+    assert run.returncode == 0, run.stderr[-3000:]
+    assert "Pareto front: total_wheel_mass (kg) against mission_energy (Wh/km)" in run.stdout
+    payload = json.loads(out.read_text())
+    assert payload["status"] == "optimal" and len(payload["conditions"]) == 2
+    assert len(payload["pareto"]["points"]) >= 4
+    for suffix in ("_pareto.json", "_pareto.csv"):
+        assert (tmp_path / f"mission{suffix}").exists()
+    assert (tmp_path / "mission_pareto.png").exists() and (tmp_path / "mission.png").exists()
