@@ -366,7 +366,31 @@ def bench_memory(args):
 
 
 # ----------------------------------------------------------------------------- report
-TARGETS = dict(forward_rate=1_000_000, scipy_ratio=1500, accuracy=1e-8, gradient_cost=3.0, compile_s=10.0)
+TARGETS = dict(forward_rate=1_000_000, scipy_ratio=1500, accuracy=1e-8, gradient_cost=3.0, compile_s=10.0,
+               mission_optimum_s=2.0, pareto_front_s=10.0)
+
+
+MISSION = HERE.parent / "optimize" / "problems" / "pressurized_rover_mission.toml"
+
+
+def bench_mission(args):
+    """The default mission: its optimum (8 starts) and its 16-point front, timed after compilation."""
+    import flexwheel_jax.design as fwd
+
+    problem = fwd.load_problem(MISSION)
+    options = fwd.Options(starts=8, lanes=14)          # one kernel for the optimum and the front
+    started = time.perf_counter()
+    fwd.warm_up(problem, options)
+    compile_s = time.perf_counter() - started
+    started = time.perf_counter()
+    result = fwd.optimize(problem, options)
+    optimum_s = time.perf_counter() - started
+    started = time.perf_counter()
+    front = fwd.pareto_front(problem, options, points=16)
+    front_s = time.perf_counter() - started
+    return dict(compile_s=compile_s, optimum_s=optimum_s, optimum_evaluations=result.evaluations,
+                status=result.status, mission_energy=result.mission_energy, front_s=front_s,
+                front_points=len(front.points), front_evaluations=front.evaluations)
 
 
 def table(res) -> str:
@@ -421,6 +445,17 @@ def table(res) -> str:
         ("compile, gradient", f"{g['compile_s']:.1f} s", f"<= {TARGETS['compile_s']:.0f} s",
          mark(g["compile_s"] <= TARGETS["compile_s"])),
     ]
+    mission = res.get("mission")
+    if mission:
+        rows += [
+            ("mission optimum (default mission, 8 starts)",
+             f"{mission['optimum_s']:.2f} s after compilation ({mission['optimum_evaluations']} design evaluations; "
+             f"compile {mission['compile_s']:.1f} s)", f"< {TARGETS['mission_optimum_s']:.0f} s",
+             mark(mission["optimum_s"] < TARGETS["mission_optimum_s"])),
+            ("Pareto front, 16 points", f"{mission['front_s']:.1f} s after compilation ({mission['front_points']} "
+             f"points, {mission['front_evaluations']} design evaluations)", f"< {TARGETS['pareto_front_s']:.0f} s",
+             mark(mission["front_s"] < TARGETS["pareto_front_s"])),
+        ]
     mem = res.get("memory")
     if mem and "peak_rss_mb" in mem:
         rows.append((f"peak memory, {res['config']['grid']}^3 sweep",
@@ -471,6 +506,10 @@ def main(args):
     print("  accuracy: done", flush=True)
     res["gradient"] = bench_gradient(args, axes)
     print("  gradient: done", flush=True)
+    if not args.quick:                   # the mission kernel compiles for about 100 s: full runs only
+        res["mission"] = bench_mission(args)
+        print(f"  mission: optimum {res['mission']['optimum_s']:.2f} s, front {res['mission']['front_s']:.1f} s",
+              flush=True)
     if not args.no_memory:
         res["memory"] = bench_memory(args)
     res["load_average_after"] = load_average()

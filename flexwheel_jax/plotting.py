@@ -334,7 +334,7 @@ def pareto_figure(front, path, reference=None, label: str = "epsilon-constraint 
     ax.set_yticks(range(len(names)), names, fontsize=8)
     ax.set_ylim(-0.8, max(len(names), 1) - 0.2)
     ax.set_xlabel(f"{b} ({unit_b})")
-    ax.set_title(f"active limits and bounds along the front ({b}: the epsilon row)", fontsize=9)
+    ax.set_title(f"active limits and bounds ({b}: the epsilon row)", fontsize=9)
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=130)
     plt.close(fig)
