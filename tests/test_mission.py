@@ -183,6 +183,23 @@ def test_mission_optimum_against_a_dense_grid(problem, optimum):
     assert optimum.limits["wheel_mass"]["active"]
 
 
+def test_mission_optimum_against_a_zoomed_grid(problem, optimum):
+    """Within 0.1 %: a dense grid around the optimum (the diameter on its bound) has no better
+    feasible design, and its best feasible design is within 0.1 % of the optimum."""
+    D0, B0, L0 = optimum.design
+    D = np.array([D0]) if problem.bounds["diameter"][0] == D0 else np.linspace(D0 - 0.02, D0 + 0.02, 9)
+    B = np.linspace(B0 - 0.03, B0 + 0.03, 41)
+    L = np.linspace(max(L0 - 0.05, 0.6), min(L0 + 0.05, 0.9), 41)
+    grid = np.stack(np.meshgrid(D, B, L, indexing="ij"), -1).reshape(-1, 3)
+    values = fwd.evaluate_values(problem, grid)
+    feasible = values["feasible"]
+    assert feasible.sum() > 50
+    best = np.min(np.where(feasible, values["mission_energy"], np.inf)) / 3.6
+    assert optimum.mission_energy <= best * (1 + 1e-9)
+    assert optimum.mission_energy >= best * (1 - 1e-3)
+    assert all(not info["violated"] for info in optimum.limits.values())
+
+
 def test_mission_multiplier_against_reoptimisation(problem, optimum):
     """d energy*/d wheel-mass budget from the multiplier against central re-optimisation."""
     step = 0.05
@@ -265,6 +282,26 @@ def test_pareto_extremes_are_the_single_objective_optima(problem, front, optimum
     assert energies.min() == pytest.approx(optimum.mission_energy, rel=1e-7)
     lightest = fwd.optimize(problem.replace(objective="total_wheel_mass"), OPTIONS)
     assert front.values()[:, 0].min() == pytest.approx(lightest.total_wheel_mass, rel=1e-7)
+
+
+def test_pareto_points_against_single_epsilon_solves(problem, front):
+    """Each interior point against its own multi-start epsilon-constraint solve."""
+    for point in front.points[1:-1]:
+        if point["epsilon"] is None:
+            continue
+        single = problem.replace(objective="total_wheel_mass",
+                                 limits=dict(problem.limits, mission_energy=point["epsilon"] * 3.6))
+        result = fwd.optimize(single, OPTIONS)
+        assert result.status == "optimal"
+        assert point["total_wheel_mass"] == pytest.approx(result.total_wheel_mass, rel=1e-6)
+        assert point["mission_energy"] == pytest.approx(result.mission_energy, rel=1e-6)
+
+
+def test_pareto_front_is_reproducible(problem, front):
+    again = fwd.pareto_front(problem, OPTIONS, points=6)
+    np.testing.assert_array_equal(again.values(), front.values())
+    other_seed = fwd.pareto_front(problem, OPTIONS.replace(seed=3), points=6)
+    np.testing.assert_allclose(other_seed.values(), front.values(), rtol=1e-6)
 
 
 def test_hypervolume_2d():
