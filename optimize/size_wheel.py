@@ -15,6 +15,11 @@ A mission problem ([vehicle] and [[conditions]], e.g. optimize/problems/pressuri
 prints the operating point of every condition. With a [pareto] section, or --pareto, it also
 traces the front of two mission objectives (epsilon-constraint, all points in one vmapped solve)
 and writes it as <problem>_pareto.json, .csv and .png.
+
+A robust problem ([uncertainty], e.g. optimize/problems/pressurized_rover_robust.toml) optimises
+the objective's statistic under chance limits on fixed soil samples, then verifies the optimum
+and the nominal optimum on fresh samples (printed in the table and the JSON's "robust"); the
+figure gains <plot>_robust.png, the distributions of drawbar pull and sinkage of both designs.
 """
 
 from __future__ import annotations
@@ -40,7 +45,8 @@ def parse_args(argv=None):
     parser.add_argument("--plot", metavar="OUT.png", help="figure (default optimize/out/<problem>.png)")
     parser.add_argument("--no-plot", action="store_true", help="skip the figure")
     parser.add_argument("--starts", type=int, default=8, metavar="N", help="starting points solved at once (default 8)")
-    parser.add_argument("--grid", type=int, default=41, metavar="N", help="figure grid points per axis (default 41)")
+    parser.add_argument("--grid", type=int, metavar="N",
+                        help="figure grid points per axis (default 41; 21 for a robust problem)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.add_argument("--pareto", action="store_true",
                         help="mission problems: trace the Pareto front ([pareto] of the file, else "
@@ -68,6 +74,8 @@ def main(argv=None) -> int:
     if args.starts < 1:
         print("error: --starts must be >= 1", file=sys.stderr)
         return 2
+    if args.grid is None:
+        args.grid = 21 if problem.uncertainty is not None else 41
     json_path = Path(args.json) if args.json else OUT / f"{problem.name}.json"
     plot_path = None if args.no_plot else (Path(args.plot) if args.plot else OUT / f"{problem.name}.png")
     front_wanted = problem.mission is not None and (args.pareto or problem.pareto is not None)
@@ -106,8 +114,14 @@ def main(argv=None) -> int:
     if plot_path is not None:
         started = time.perf_counter()
         draw(problem, result, plot_path, grid=args.grid, options=options)
-        plot_seconds = time.perf_counter() - started
         print(f"wrote {plot_path}")
+        if result.robust_samples is not None:
+            from flexwheel_jax.plotting import robust_figure
+
+            figure = plot_path.with_name(plot_path.stem + "_robust.png")
+            robust_figure(result, figure)
+            print(f"wrote {figure}")
+        plot_seconds = time.perf_counter() - started
     front_words = "" if front_seconds is None else f", Pareto front {front_seconds:.1f} s"
     print(f"timings: compile {compile_seconds:.1f} s, optimise {solve_seconds:.2f} s (after compilation)"
           f"{front_words}, figure {plot_seconds:.1f} s ({args.grid}x{args.grid} evaluations)")
@@ -173,7 +187,7 @@ def draw(problem, result, path: Path, grid: int = 41, options=None) -> None:
     fig, ax = plt.subplots(figsize=(7.5, 5.8), constrained_layout=True)
     unit, factor = fwd.DISPLAY_UNITS.get(problem.objective, (fwd.OBJECTIVE_UNITS[problem.objective], 1.0))
     objective = np.where(ev["valid"], ev["objective"] * factor, np.nan)
-    label = f"{problem.objective} ({unit})"
+    label = f"{problem.statistic_label} ({unit})"
     if len(axis_i) > 1 and len(axis_j) > 1:
         filled = ax.contourf(A, Bm, objective, levels=24, cmap="viridis")
         fig.colorbar(filled, ax=ax, label=label)
@@ -183,13 +197,14 @@ def draw(problem, result, path: Path, grid: int = 41, options=None) -> None:
                 ax.contourf(A, Bm, np.nan_to_num(infeasible, nan=0.0), levels=[0.5, 1.5], colors="none",
                             hatches=["//"])
         colors = dict(wheel_mass="tab:red", sinkage="tab:orange", deformation="tab:pink", torque="white",
-                      gradeability="tab:cyan", mission_energy="yellow")
-        for name in problem.limits:
+                      gradeability="tab:cyan", mission_energy="yellow", drawbar_pull_min="tab:purple")
+        for name in list(problem.limits) + [f"chance[{k}]" for k in problem.chance]:
             values, limit, unit = _limit_grid(problem, ev, name)
             values = np.where(ev["valid"], values, np.nan)
             if np.nanmin(values) < limit < np.nanmax(values):
-                lines = ax.contour(A, Bm, values, levels=[limit], colors=colors[name], linewidths=1.8)
-                ax.clabel(lines, fmt={limit: f"{name} = {limit:g} {unit}"}, fontsize=8)
+                lines = ax.contour(A, Bm, values, levels=[limit], colors=colors[fwd.limit_kind(name)], linewidths=1.8,
+                                   linestyles="dashed" if name.startswith("chance[") else "solid")
+                ax.clabel(lines, fmt={limit: _contour_label(problem, name, limit, unit)}, fontsize=8)
         if (~ev["valid"]).any():
             ax.contourf(A, Bm, (~ev["valid"]).astype(float), levels=[0.5, 1.5], colors="lightgrey")
         ax.set_ylabel(f"{names[j]} ({units[names[j]]})")
@@ -211,19 +226,32 @@ def draw(problem, result, path: Path, grid: int = 41, options=None) -> None:
         ax.legend(loc="upper left", fontsize=8, framealpha=0.85)
     k = [n for n in range(3) if n not in plane][0]
     ax.set_xlabel(f"{names[i]} ({units[names[i]]})")
-    ax.set_title(f"{problem.name}: {problem.objective} at {names[k]} = {best[k]:.4g}; "
+    ax.set_title(f"{problem.name}: {problem.statistic_label} at {names[k]} = {best[k]:.4g}; "
                  f"hatched: limits violated", fontsize=10)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=130)
     plt.close(fig)
 
 
+def _contour_label(problem, name: str, limit: float, unit: str) -> str:
+    if name.startswith("chance["):
+        import flexwheel_jax.design as fwd
+
+        return fwd.chance_words(fwd.limit_kind(name), *problem.chance[fwd.limit_kind(name)])
+    return f"{name} = {limit:g} {unit}"
+
+
 def _limit_grid(problem, ev, name):
-    """(values, limit, unit) of a limited quantity on an `evaluate_designs` grid, in display units."""
+    """(values, limit, unit) of a limited quantity on an `evaluate_designs` grid, in display units;
+    a chance limit's values are the smoothed quantile of its quantity at its probability."""
     import numpy as np
 
     import flexwheel_jax.design as fwd
 
+    if name.startswith("chance["):
+        kind = fwd.limit_kind(name)
+        values = ev["chance_quantile"][..., fwd.CHANCE_LIMITS.index(kind)]
+        return values, problem.chance[kind][0], fwd.LIMIT_UNITS[kind]
     unit, factor = fwd.DISPLAY_UNITS.get(name, (fwd.LIMIT_UNITS[name], 1.0))
     if problem.mission is not None and name in ("sinkage", "torque", "deformation"):
         values = np.max(ev[f"condition_{name}"], axis=-1)

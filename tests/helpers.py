@@ -45,3 +45,16 @@ def fast_mission_text() -> str:
     text = (Path(__file__).resolve().parents[1] / "optimize" / "problems" / "pressurized_rover_mission.toml").read_text()
     assert 'sinkage = "equilibrium"' in text
     return text.replace('sinkage = "equilibrium"', 'sinkage = "lyasko"')
+
+
+def problem_file_error(tmp_path, case: str, text: str) -> tuple[str, str]:
+    """(path, message) of the `ProblemError` that loading `text` as a problem file raises."""
+    import pytest
+
+    import flexwheel_jax.design as fwd
+
+    path = tmp_path / f"{case.replace(' ', '_')}.toml"
+    path.write_text(text)
+    with pytest.raises(fwd.ProblemError) as err:
+        fwd.load_problem(path)
+    return str(path), str(err.value)

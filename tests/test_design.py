@@ -21,6 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import problem_file_error
 
 import flexwheel_jax as fw
 import flexwheel_jax.design as fwd
@@ -185,12 +186,8 @@ BAD_FILES = {
 @pytest.mark.parametrize("case", sorted(BAD_FILES))
 def test_toml_errors_name_key_and_file(tmp_path, case):
     text, key = BAD_FILES[case]
-    path = tmp_path / f"{case.replace(' ', '_')}.toml"
-    path.write_text(text)
-    with pytest.raises(fwd.ProblemError) as err:
-        fwd.load_problem(path)
-    message = str(err.value)
-    assert str(path) in message
+    path, message = problem_file_error(tmp_path, case, text)
+    assert path in message
     assert key in message
 
 

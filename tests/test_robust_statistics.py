@@ -31,6 +31,8 @@ MEASURES = {
     "cvar upper": lambda x: rs.cvar(x, 0.05, "upper"),
     "cvar lower": lambda x: rs.cvar(x, 0.0537, "lower"),
     "cvar objective smooth": lambda x: rs.cvar_objective(x, 4.0, 0.05, "upper", smoothing=0.2),
+    "smoothed cvar upper": lambda x: rs.smoothed_cvar(x, 0.05, "upper"),
+    "smoothed cvar lower": lambda x: rs.smoothed_cvar(x, 0.1, "lower", bandwidth=0.3),
     "exceedance": lambda x: rs.exceedance_probability(x, 5.0),
     "exceedance lower": lambda x: rs.exceedance_probability(x, -2.0, upper=False),
     "mean weighted": lambda x: rs.mean(x, jnp.linspace(0.0, 1.0, x.shape[0])),
@@ -119,6 +121,38 @@ def test_cvar_formula_is_the_rockafellar_uryasev_optimum(tail, level, n):
         assert value == pytest.approx(tail_values.mean(), rel=1e-12)
 
 
+@pytest.mark.parametrize("tail", ["upper", "lower"])
+def test_smoothed_cvar_is_the_ru_minimum_of_the_smoothed_distribution(tail):
+    """CVaR_h = min_t F_h(t) (a grid over t), -> the sorted CVaR as h -> 0, and on a normal sample
+    the documented bias: the distance from the mean grows by sqrt(1 + h^2/sigma^2)."""
+    x = np.random.default_rng(5).gamma(2.0, 3.0, 800)
+    h, level = 0.4, 0.1
+    value = float(rs.smoothed_cvar(jnp.asarray(x), level, tail, bandwidth=h))
+    y = x if tail == "upper" else -x
+    ru = lambda t: t + h * np.mean((y - t) / h * stats.norm.cdf((y - t) / h) + stats.norm.pdf((y - t) / h)) / level
+    best = optimize.minimize_scalar(ru, bounds=(y.min(), y.max()), method="bounded", options=dict(xatol=1e-10))
+    assert (value if tail == "upper" else -value) == pytest.approx(best.fun, rel=1e-9)
+    x = jnp.asarray(x)
+    exact = float(rs.cvar(x, level, tail))
+    assert float(rs.smoothed_cvar(x, level, tail, bandwidth=1e-6)) == pytest.approx(exact, rel=1e-6)
+    n = 2048
+    z = jnp.asarray(stratified_normal(n))
+    hs = float(rs.silverman_bandwidth(z))
+    sign = 1.0 if tail == "upper" else -1.0
+    smooth = float(rs.smoothed_cvar(z, 0.1, tail))
+    population = sign * stats.norm.pdf(stats.norm.ppf(0.9)) / 0.1
+    assert smooth == pytest.approx(population * math.sqrt(1 + hs * hs), rel=2e-3)
+    quantile = float(rs.smoothed_quantile(z, 0.1, tail))
+    assert float(rs.smoothed_cvar(z, 0.1, tail, quantile=quantile)) == pytest.approx(smooth, rel=1e-12)
+
+
+def test_traced_levels_share_one_compiled_quantile():
+    levels = jnp.asarray([0.05, 0.1, 0.3])
+    batched = jax.jit(jax.vmap(lambda p: rs.smoothed_quantile(B, p, "upper", bandwidth=0.2)))(levels)
+    for p, q in zip([0.05, 0.1, 0.3], np.asarray(batched)):
+        assert q == pytest.approx(float(rs.smoothed_quantile(B, p, "upper", bandwidth=0.2)), rel=1e-12)
+
+
 def test_cvar_objective_smoothing_bound():
     x = jnp.asarray(B)
     for tail, sign in (("upper", 1.0), ("lower", -1.0)):
@@ -164,6 +198,7 @@ FUNCTIONS = {
     "cvar upper": lambda x: rs.cvar(x, 0.05),
     "cvar lower": lambda x: rs.cvar(x, 0.05, "lower"),
     "cvar_objective": lambda x: rs.cvar_objective(x, 2.0, 0.05),
+    "smoothed_cvar": lambda x: rs.smoothed_cvar(x, 0.05),
     "cvar_objective smooth": lambda x: rs.cvar_objective(x, 2.0, 0.05, smoothing=0.1),
     "exceedance at the value": lambda x: rs.exceedance_probability(x, 2.0),
     "exceedance below": lambda x: rs.exceedance_probability(x, 1.0),

@@ -9,7 +9,9 @@ Modules: `problem` (problem dataclass, TOML schema), `mass` (wheel mass model),
 `evaluate` (objective and limits from `fw.traction_point`, batched grids), `optimizer`
 (augmented Lagrangian over optax L-BFGS, multi-start), `report` (result, JSON, table),
 `spread` (the optimum under every model family), `mission` (rover missions: vehicle,
-conditions, operating slips, energy, gradeability), `pareto` (epsilon-constraint fronts).
+conditions, operating slips, energy, gradeability), `pareto` (epsilon-constraint fronts),
+`uncertainty` (soil samples), `statistics` (risk measures, intervals), `robust` (statistics and
+chance rows over the samples), `verification` (fresh-sample check against the nominal optimum).
 Float64 is recommended: enable it with ``jax.config.update("jax_enable_x64", True)``.
 """
 
@@ -17,12 +19,26 @@ from .mass import DEFAULT_MASS_MODEL, MassModel, wheel_mass
 from .optimizer import Options, evaluate_designs, evaluate_values, optimize, start_points, warm_up
 from .mission import MISSION_LIMITS, MISSION_OBJECTIVES, Mission, MissionCondition
 from .pareto import ParetoFront, hypervolume_2d, non_dominated, pareto_front
-from .problem import (DISPLAY_UNITS, LIMIT_UNITS, LIMITS, OBJECTIVE_UNITS, OBJECTIVES, VARIABLES, Problem, ProblemError,
-                      load_problem, problem_from_dict)
+from .problem import (CHANCE_LIMITS, DISPLAY_UNITS, LIMIT_UNITS, LIMITS, OBJECTIVE_UNITS, OBJECTIVES, STATISTICS,
+                      VARIABLES, Problem, ProblemError, chance_name, chance_words, limit_kind, load_problem,
+                      problem_from_dict)
+from .uncertainty import Uncertainty, draw_samples, read_uncertainty, verification_samples
+from .verification import nominal_problem, verify
 from .report import DesignResult
 from .spread import SPREAD_MODELS, model_spread, spread_table
 
 __all__ = [
+    "CHANCE_LIMITS",
+    "STATISTICS",
+    "Uncertainty",
+    "chance_name",
+    "chance_words",
+    "draw_samples",
+    "limit_kind",
+    "nominal_problem",
+    "read_uncertainty",
+    "verification_samples",
+    "verify",
     "DISPLAY_UNITS",
     "MISSION_LIMITS",
     "MISSION_OBJECTIVES",

@@ -22,6 +22,11 @@ finite placeholders that callers mask out.
 A mission problem (`Problem.mission`, `design.mission`) has its own quantities and rows
 (`mission.mission_quantities`); its objective is minimised or maximised (f = -sense objective/S,
 sense = +1 maximised, -1 minimised). The limit vector follows `Problem.limit_names`.
+
+A robust problem (`Problem.uncertainty`, `design.robust`) carries its soil samples in
+`DesignData.samples`: the quantities above are evaluated at the nominal soil (the plain limits'
+rows) and on every sample; the objective becomes the statistic over the samples and the chance
+rows `chance[<quantity>]` follow the single-point rows.
 """
 
 from __future__ import annotations
@@ -40,10 +45,12 @@ from ..quadrature import DEFAULT_NODES
 from ..traction import traction_point
 from .mass import MassModel
 from .mission import MISSION_OBJECTIVES, MissionData, mission_data, mission_quantities, mission_rows
-from .problem import LIMITS, OBJECTIVES, Problem
+from .problem import CHANCE_LIMITS, LIMITS, OBJECTIVES, Problem
+from .robust import SampleData, robust_functions, sample_data
 
 __all__ = ["DesignData", "ModelConfig", "prepare", "limit_rows", "problem_rows", "design_quantities",
-           "mission_design_quantities", "placeholders", "scaled_functions", "functions_and_jacobian"]
+           "mission_design_quantities", "sample_quantities", "placeholders", "scaled_functions",
+           "functions_and_jacobian"]
 
 
 @jax.tree_util.register_dataclass
@@ -63,6 +70,8 @@ class DesignData:
         model: the `fw.Model` (static choices in the tree structure, coefficients traced).
         objective_sense: +1 maximised, -1 minimised.
         mission: `MissionData` for a mission problem, else None.
+        samples: `robust.SampleData` (soil samples, statistic, chance probabilities) for a robust
+            problem, else None.
     """
 
     lower: Float[Array, "3"]
@@ -79,6 +88,7 @@ class DesignData:
     model: Model
     objective_sense: Float[Array, ""] = 1.0
     mission: Optional[MissionData] = None
+    samples: Optional[SampleData] = None
 
     def replace(self, **changes) -> "DesignData":
         return dataclasses.replace(self, **changes)
@@ -118,19 +128,22 @@ def prepare(problem: Problem, objective_scale: float = 1.0, nodes: int = DEFAULT
         limit_values=arr(values), limit_mask=arr(mask), objective_weights=arr(weights),
         objective_scale=arr(objective_scale), mass=mass, model=cast(problem.model),
         objective_sense=arr(problem.sense),
-        mission=None if problem.mission is None else mission_data(problem.mission, arr))
+        mission=None if problem.mission is None else mission_data(problem.mission, arr),
+        samples=None if problem.uncertainty is None else sample_data(problem, arr))
     return data, ModelConfig(nodes=nodes, mass_fn=mass_fn)
 
 
-def limit_rows(n_slips: int) -> np.ndarray:
-    """Index into `LIMITS` of each constraint row: wheel_mass, sinkage x n_slips, deformation, torque x n_slips."""
-    return np.array([0] + [1] * n_slips + [2] + [3] * n_slips)
+def limit_rows(n_slips: int, chance: bool = False) -> np.ndarray:
+    """Index into the limit names of each constraint row: wheel_mass, sinkage x n_slips, deformation,
+    torque x n_slips, then (`chance`, a robust problem) one row per `CHANCE_LIMITS` name."""
+    rows = [0] + [1] * n_slips + [2] + [3] * n_slips
+    return np.array(rows + (list(range(len(LIMITS), len(LIMITS) + len(CHANCE_LIMITS))) if chance else []))
 
 
 def problem_rows(problem: Problem) -> np.ndarray:
     """Index into `problem.limit_names` of each constraint row (single-point or mission order)."""
     if problem.mission is None:
-        return limit_rows(len(problem.slips))
+        return limit_rows(len(problem.slips), problem.uncertainty is not None)
     return np.array(mission_rows(len(problem.mission.conditions), len(problem.limit_kinds)))
 
 
@@ -174,16 +187,50 @@ def mission_design_quantities(x: Float[Array, "3"], data: DesignData, config: Mo
     return q
 
 
+def sample_quantities(x: Float[Array, "3"], data: DesignData, config: ModelConfig, soils: Soil,
+                      loads: Float[Array, " n"]) -> dict[str, Array]:
+    """`design_quantities` of one design on every soil sample (soils with fields of shape (n,), loads N;
+    arrays with a leading sample axis) and its per-sample objective `objective` (objective units)."""
+    one = lambda soil, load: design_quantities(x, data.replace(soil=soil, load=load, samples=None), config)
+    q = jax.vmap(one)(soils, loads)
+    q["objective"] = sum(data.objective_weights[k] * q[name] for k, name in enumerate(OBJECTIVES))
+    return q
+
+
+def _single_point_functions(x, data: DesignData, config: ModelConfig):
+    """(objective, raw rows g, row indices, quantities) of a single-point problem, robust or not.
+
+    With samples the nominal soil is evaluated as one more lane of the samples' vmap (one traction
+    graph to compile, not two)."""
+    if data.samples is None:
+        q = design_quantities(x, data, config)
+    else:
+        prepend = lambda nominal, batch: jnp.concatenate([jnp.reshape(nominal, (1,)), batch])
+        soils = jax.tree_util.tree_map(prepend, data.soil, data.samples.soils)
+        both = sample_quantities(x, data, config, soils, prepend(data.load, data.samples.loads))
+        q = jax.tree_util.tree_map(lambda a: a[0], both)
+        per_sample = jax.tree_util.tree_map(lambda a: a[1:], both)
+        q.pop("objective")
+    objective = sum(data.objective_weights[k] * q[name] for k, name in enumerate(OBJECTIVES))
+    values = jnp.concatenate([q["wheel_mass"][None], q["sinkage_per_slip"], q["deformation"][None],
+                              q["torque_per_slip"]])
+    rows = limit_rows(data.slips.shape[0])
+    raw = values / data.limit_values[rows] - 1.0
+    if data.samples is None:
+        return objective, raw, rows, q
+    chance = data.limit_values[len(LIMITS):len(LIMITS) + len(CHANCE_LIMITS)]
+    objective, chance_raw, robust = robust_functions(per_sample, per_sample["objective"], data.samples, chance,
+                                                     data.load, data.objective_sense)
+    samples_valid = robust.pop("samples_valid")
+    q.update(robust, valid=q["valid"] & samples_valid)
+    return objective, jnp.concatenate([raw, chance_raw]), limit_rows(data.slips.shape[0], True), q
+
+
 def scaled_functions(z: Float[Array, "3"], data: DesignData, config: ModelConfig):
     """(F, quantities): F = [f, g_1..g_m] of the scaled problem at z in [0, 1]^3 (module docstring)."""
     x = data.lower + (data.upper - data.lower) * z
     if data.mission is None:
-        q = design_quantities(x, data, config)
-        objective = sum(data.objective_weights[k] * q[name] for k, name in enumerate(OBJECTIVES))
-        values = jnp.concatenate([q["wheel_mass"][None], q["sinkage_per_slip"], q["deformation"][None],
-                                  q["torque_per_slip"]])
-        rows = limit_rows(data.slips.shape[0])
-        raw = values / data.limit_values[rows] - 1.0
+        objective, raw, rows, q = _single_point_functions(x, data, config)
     else:
         q = mission_design_quantities(x, data, config)
         objective = jnp.dot(data.objective_weights, q.pop("objectives"))

@@ -36,6 +36,10 @@ Several starts (a Halton set over the box, the first at its centre) run at once 
 1/2 sum_j max(0, g_j)^2) runs first: if no start reaches a feasible design the problem is
 infeasible, and the same solve over every subset of the limits names the limits that
 cannot be met together and the least-violating design.
+
+A robust problem (`Problem.uncertainty`) is the same augmented Lagrangian over the statistic
+and the chance rows on fixed soil samples (`design.robust`); `optimize` then verifies the
+optimum and the nominal optimum on fresh samples (`design.verification`, `Options.verify`).
 """
 
 from __future__ import annotations
@@ -54,9 +58,12 @@ import optax
 
 from ..quadrature import DEFAULT_NODES
 from .evaluate import ModelConfig, functions_and_jacobian, placeholders, prepare, problem_rows, scaled_functions
-from .problem import DISPLAY_UNITS, LIMIT_UNITS, LIMITS, LOWER_LIMITS, OBJECTIVE_UNITS, Problem
+from .problem import (CHANCE_LOWER, DISPLAY_UNITS, LIMIT_UNITS, LIMITS, LOWER_LIMITS, OBJECTIVE_UNITS, Problem,
+                      is_lower_limit, limit_kind)
 from .report import (DesignResult, bound_multipliers, display_objective, limit_multipliers, limit_quantity,
-                     limit_words, mission_fields, multiplier_sentences)
+                     limit_words, mission_fields, multiplier_sentences, robust_fields)
+from .uncertainty import draw_samples
+from .verification import CHUNK, nominal_problem, sample_outputs, verify
 
 __all__ = ["Options", "evaluate_designs", "evaluate_values", "optimize", "start_points", "warm_up"]
 
@@ -87,6 +94,8 @@ class Options:
         seed: offset into the Halton sequence of start points.
         lanes: vmap width of the compiled kernel (max(starts, lanes) rounded up to a power of 2). Solves
             with the same width share one compiled kernel (a Pareto front's extremes and its lanes).
+        verify: for a robust problem, verify the optimum and the nominal optimum on fresh samples
+            after the solve (`design.verification`; it adds the nominal problem's solve).
     """
 
     starts: int = 8
@@ -105,6 +114,7 @@ class Options:
     nodes: int = DEFAULT_NODES
     seed: int = 0
     lanes: int = 0
+    verify: bool = True
 
     def replace(self, **changes) -> "Options":
         return dataclasses.replace(self, **changes)
@@ -349,7 +359,9 @@ def warm_up(problem: Problem, options: Optional[Options] = None) -> float:
     """Compile the optimiser's kernel for this problem's shape (one evaluation per start); returns seconds.
 
     Later `optimize` calls on problems of the same shape (sinkage model, number of slips,
-    mass-model kind, number of starts) reuse the compiled kernel.
+    mass-model kind, number of starts, number of soil samples) reuse the compiled kernel. For a
+    robust problem (with `options.verify`) it also compiles the nominal problem's kernel and the
+    verification's function.
     """
     options = options or Options()
     started = time.perf_counter()
@@ -357,6 +369,10 @@ def warm_up(problem: Problem, options: Optional[Options] = None) -> float:
     z = np.full((runner.lanes, 3), 0.5)
     runner.run(np.arcsin(np.sqrt(z)), np.zeros((runner.lanes, runner.m)), np.ones(runner.lanes),
                np.ones(runner.lanes, bool), 1.0, 0)
+    if problem.uncertainty is not None and options.verify:    # the nominal solve and the verification's kernel
+        warm_up(nominal_problem(problem), options)
+        soils, loads = draw_samples(problem.uncertainty, problem.soil, problem.load, count=1)
+        sample_outputs(problem, problem_design(problem, z[0]), soils, loads, options.nodes, chunk=CHUNK)
     return time.perf_counter() - started
 
 
@@ -410,7 +426,8 @@ def evaluate_designs(problem: Problem, designs, options: Optional[Options] = Non
         wheel_mass=q["wheel_mass"], deformation=q["deformation"], sinkage=q["sinkage_per_slip"].max(axis=-1),
         torque=q["torque_per_slip"].max(axis=-1), valid=valid, status=q["status"], violation=violation,
         feasible=valid & (violation <= 0.0), sinkage_per_slip=q["sinkage_per_slip"],
-        torque_per_slip=q["torque_per_slip"], drawbar_pull_per_slip=q["drawbar_pull_per_slip"])
+        torque_per_slip=q["torque_per_slip"], drawbar_pull_per_slip=q["drawbar_pull_per_slip"],
+        **{k: a for k, a in q.items() if k.startswith(("sample_", "chance_"))})
     return {k: a.reshape(shape + a.shape[1:]) for k, a in result.items()}
 
 
@@ -486,9 +503,25 @@ def optimize(problem: Problem, options: Optional[Options] = None,
     runner = _Runner(problem, options)
     bar = _Progress(progress)
     try:
-        return _optimize(problem, options, runner, bar, started)
+        result = _optimize(problem, options, runner, bar, started)
     finally:
         bar.close()
+    if problem.uncertainty is not None and options.verify:
+        _verify(problem, result, options)
+    return result
+
+
+def _verify(problem: Problem, result: DesignResult, options: Options) -> None:
+    """Add the fresh-sample verification of the result and of the nominal optimum to `result.robust`."""
+    if result.status == "no valid design":
+        result.robust["verification"] = "skipped: no valid design"
+        return
+    nominal = optimize(nominal_problem(problem), options.replace(verify=False))
+    checked = verify(problem, result.design, nominal.design, options.nodes)
+    result.robust_samples = checked.pop("samples")
+    result.robust.update(checked, nominal_design=dict(design=nominal.design.tolist(), status=nominal.status,
+                                                      objective=nominal.objective, wall_time=nominal.wall_time,
+                                                      active_limits=nominal.active_limits))
 
 
 def _optimize(problem, options, runner, bar, started, z0=None, per_lane=False):
@@ -584,7 +617,8 @@ def _tractions_per_evaluation(problem: Problem) -> int:
     """Traction evaluations behind one design evaluation: one per slip; for a mission, per condition the
     slip scan, about 4 root steps, the root and the slip-limit check, plus as many for gradeability."""
     if problem.mission is None:
-        return len(problem.slips)
+        samples = 0 if problem.uncertainty is None else problem.uncertainty.samples
+        return len(problem.slips) * (1 + samples)
     from ..vehicle import SCAN_POINTS
     return (len(problem.mission.conditions) + 1) * (SCAN_POINTS + 6)
 
@@ -680,16 +714,18 @@ def _limit_table(problem: Problem, F_lane, mu_lane, rows, scale, tolerance, slop
         if is_active:
             active.append(name)
         table[name] = dict(limit=limit, value=limit_quantity(problem, name, limit, excess),
-                           slack=-excess, active=bool(is_active), unit=LIMIT_UNITS[name.split("[")[0]],
+                           slack=-excess, active=bool(is_active), unit=LIMIT_UNITS[limit_kind(name)],
                            multiplier=multipliers.get(name, math.nan), violated=bool(excess > 1e-6),
-                           lower=name in LOWER_LIMITS)
+                           lower=is_lower_limit(name))
+        if name.startswith("chance["):
+            table[name]["probability"] = problem.chance_probability(name)
     return table, active, multipliers
 
 
 def _common_fields(problem: Problem, x, q: dict) -> dict:
     if problem.mission is not None:
         return mission_fields(problem, x, q)
-    return dict(
+    return dict(robust=robust_fields(problem, q),
         diameter=float(x[0]), width=float(x[1]), lam=float(x[2]), objective=float(q["objective"]),
         drawbar_pull=float(q["drawbar_pull"]), wheel_mass=float(q["wheel_mass"]),
         sinkage=float(np.max(q["sinkage_per_slip"])), deformation=float(q["deformation"]),
@@ -740,7 +776,7 @@ def _build_result(problem, options, *, runner, state, mu, rho, kkt, converged, s
     if is_feasible and is_converged:
         status = "optimal"
         value, unit = display_objective(problem, float(q["objective"]))
-        message = (f"optimum found: {problem.objective} = {value:.6g} {unit}; "
+        message = (f"optimum found: {problem.statistic_label} = {value:.6g} {unit}; "
                    f"active limits: {', '.join(active) or 'none'}")
     elif is_feasible:
         status = "feasible, not converged"
@@ -792,11 +828,8 @@ def _build_infeasible_result(problem, options, *, runner, out, measure, v0, conf
     for conflict in conflicts:
         names = conflict["limits"]
         text = " and ".join(limit_words(problem, n) for n in names)
-        if len(names) == 1 and names[0] in LIMIT_UNITS and names[0] not in LOWER_LIMITS:
-            name = names[0]
-            best = problem.limits[name] * (1.0 + conflict["smallest_excess"])
-            unit, factor = DISPLAY_UNITS.get(name, (LIMIT_UNITS[name], 1.0))
-            text += f" (the smallest {name} within the bounds is {best * factor:.4g} {unit})"
+        if len(names) == 1:
+            text += _smallest_words(problem, names[0], conflict["smallest_excess"])
         words.append(text)
     message = ("infeasible: no design within the bounds meets the limits; cannot be met together: "
                + "; ".join(words) + ". The least-violating design is shown (violated: "
@@ -809,6 +842,20 @@ def _build_infeasible_result(problem, options, *, runner, out, measure, v0, conf
         traction_evaluations=int(runner.evaluations) * _tractions_per_evaluation(problem),
         path=np.asarray(out["path"][lane][: int(out["it"][lane]) + 1]), wall_time=wall_time,
         violated_limits=violated)
+
+
+def _smallest_words(problem: Problem, name: str, excess: float) -> str:
+    """" (the smallest sinkage within the bounds is 0.05 m)" for a single unreachable upper limit; for a
+    chance limit the smallest quantile at its probability (design samples, smoothed); else ""."""
+    kind = limit_kind(name)
+    if name.startswith("chance[") and kind not in CHANCE_LOWER:
+        value, probability = problem.chance[kind]
+        return (f" (the smallest {1 - probability:g} quantile of {kind} within the bounds is "
+                f"{value * (1.0 + excess):.4g} {LIMIT_UNITS[kind]} on the design samples, smoothed)")
+    if name in LIMIT_UNITS and name not in LOWER_LIMITS:
+        unit, factor = DISPLAY_UNITS.get(name, (LIMIT_UNITS[name], 1.0))
+        return f" (the smallest {name} within the bounds is {problem.limits[name] * (1.0 + excess) * factor:.4g} {unit})"
+    return ""
 
 
 def _build_invalid_result(problem, out, runner, options, wall_time) -> DesignResult:

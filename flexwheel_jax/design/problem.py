@@ -11,6 +11,13 @@ Objectives (per wheel, at slip i; averaged over the slips when several are given
     drawbar_pull_coefficient   DP / W (-)
     tractive_efficiency        DP (1 - i) r / T (-),  r = D/2, T the driving torque
 
+Robust problems (`Problem.uncertainty`, an [uncertainty] section; `design.uncertainty`): the
+objective becomes a statistic over soil samples (`statistic` = "mean", "quantile" or "cvar"
+at tail probability `level`, the lower tail of the maximised objective) and `chance` holds
+chance limits {name: (value, probability)}: P(sinkage > value) <= probability (likewise
+torque and deformation) and P(drawbar pull < value) <= probability (`drawbar_pull_min`).
+Plain `limits` keep their meaning, a limit at the nominal soil. See docs/robust.md.
+
 `load_problem(path)` reads the TOML schema of issue 3; every error is a `ProblemError`
 (a `ValueError`) that names the file, the section and the key.
 """
@@ -28,6 +35,7 @@ from ..params import JLU_M1, REFERENCE_WHEEL, SOIL_RANGES, WHEEL_RANGES, Soil, W
 from .mass import DEFAULT_MASS_MODEL, MassFunction, MassModel
 from .mission import MISSION_LIMITS, MISSION_OBJECTIVES, OBJECTIVE_SENSE, Mission
 from .schema import ProblemError, _range_number, _Reader
+from .uncertainty import Uncertainty, read_uncertainty
 
 __all__ = [
     "OBJECTIVES",
@@ -37,6 +45,11 @@ __all__ = [
     "VARIABLES",
     "VARIABLE_UNITS",
     "SOIL_PRESETS",
+    "STATISTICS",
+    "CHANCE_LIMITS",
+    "chance_name",
+    "limit_kind",
+    "is_lower_limit",
     "Problem",
     "ProblemError",
     "load_problem",
@@ -48,11 +61,17 @@ OBJECTIVE_UNITS = {"drawbar_pull": "N", "drawbar_pull_coefficient": "-", "tracti
                    "mission_energy": "J/m", "total_wheel_mass": "kg", "gradeability": "rad"}
 LIMITS = ("wheel_mass", "sinkage", "deformation", "torque")
 LIMIT_UNITS = {"wheel_mass": "kg", "sinkage": "m", "deformation": "m", "torque": "N·m",
-               "gradeability": "rad", "mission_energy": "J/m", "slip_limit": "-"}
+               "gradeability": "rad", "mission_energy": "J/m", "slip_limit": "-", "drawbar_pull_min": "N"}
 #: Units of objectives and limits in TOML files and printed tables, and the factor from SI.
 DISPLAY_UNITS = {"gradeability": ("deg", 180.0 / math.pi), "mission_energy": ("Wh/km", 1.0 / 3.6)}
 #: Lower limits (value >= limit); every other limit is an upper limit.
 LOWER_LIMITS = ("gradeability",)
+#: Statistics of the objective over the soil samples of a robust problem.
+STATISTICS = ("mean", "quantile", "cvar")
+#: Quantities that take a chance limit P(X > value) <= probability (drawbar_pull_min: P(DP < value)).
+CHANCE_LIMITS = ("sinkage", "torque", "deformation", "drawbar_pull_min")
+#: Chance limits on the lower tail (P(X < value) <= probability).
+CHANCE_LOWER = ("drawbar_pull_min",)
 VARIABLES = ("diameter", "width", "lam")
 VARIABLE_UNITS = {"diameter": "m", "width": "m", "lam": "-"}
 SOIL_PRESETS = {"JLU-M-1": JLU_M1}
@@ -63,7 +82,24 @@ _MASS_KEYS = ("hub", "carcass_areal_density", "rim_linear_density")
 _MODEL_CHOICES = {"contact": CONTACTS, "sinkage": SINKAGES, "bulldozing": BULLDOZING, "tread": TREADS}
 _MODEL_KEYS = tuple(_MODEL_CHOICES) + tuple(MODEL_RANGES)
 _SECTIONS = ("soil", "wheel", "load", "objective", "variables", "limits", "mass_model", "model", "vehicle",
-             "conditions", "pareto")
+             "conditions", "pareto", "uncertainty")
+
+
+def chance_name(kind: str) -> str:
+    """The limit name of a chance limit, e.g. "chance[sinkage]" (an entry of `Problem.limit_names`)."""
+    return f"chance[{kind}]"
+
+
+def limit_kind(name: str) -> str:
+    """The quantity a named limit acts on: "slip_limit[wall]" -> "slip_limit", "chance[sinkage]" -> "sinkage"."""
+    if name.startswith("chance["):
+        return name[len("chance["):-1]
+    return name.split("[")[0]
+
+
+def is_lower_limit(name: str) -> bool:
+    """True for a lower limit (value >= limit): gradeability and the drawbar-pull chance limit."""
+    return name in LOWER_LIMITS or limit_kind(name) in CHANCE_LOWER
 
 
 @dataclasses.dataclass(frozen=True)
@@ -91,6 +127,15 @@ class Problem:
             the limits may include gradeability (rad, a lower limit) and mission_energy (J/m).
         pareto: for a mission, the two objectives of a Pareto front (`design.pareto`) and its
             number of points, or None.
+        uncertainty: an `Uncertainty` (soil and load samples; `design.uncertainty`) or None. With it
+            the objective is `statistic` over the samples and `chance` may hold chance limits;
+            single-point problems only (a mission with uncertainty is not supported yet).
+        statistic: "mean", "quantile" or "cvar" of the objective over the samples (`STATISTICS`).
+        level: tail probability beta in (0, 1) of "quantile" and "cvar": the lower tail of the
+            maximised objective (q_beta, the value exceeded with probability 1 - beta).
+        chance: {name: (value, probability)} for names in `CHANCE_LIMITS`: P(X > value) <=
+            probability (value SI, > 0), for drawbar_pull_min P(DP < value) <= probability (value N,
+            any sign); probability in (0, 1). Their limit names are `chance_name(name)`.
     """
 
     soil: Soil
@@ -107,6 +152,10 @@ class Problem:
     load_note: str = ""
     mission: Optional[Mission] = None
     pareto: Optional[tuple[tuple[str, str], int]] = None
+    uncertainty: Optional[Uncertainty] = None
+    statistic: str = "mean"
+    level: float = 0.1
+    chance: Mapping[str, tuple[float, float]] = dataclasses.field(default_factory=dict)
 
     def __post_init__(self):
         where = self.source or "Problem"
@@ -150,6 +199,7 @@ class Problem:
             _check_pareto(where, self)
         if not callable(self.mass_model):
             raise ProblemError(f"{where}: mass_model must be a MassModel or a function (diameter, width, lam) -> kg")
+        _check_robust(where, self)
 
     @property
     def sense(self) -> float:
@@ -164,14 +214,32 @@ class Problem:
     @property
     def limit_names(self) -> tuple[str, ...]:
         """Every named limit, in the order of the optimiser's limit vector: `limit_kinds`, then
-        (for a mission) `slip_limit[<condition>]` for each condition (always enforced)."""
-        return self.limit_kinds + (self.mission.limit_names if self.mission is not None else ())
+        (for a mission) `slip_limit[<condition>]` for each condition (always enforced), then (with
+        uncertainty) `chance[<quantity>]` for each of `CHANCE_LIMITS`."""
+        names = self.limit_kinds + (self.mission.limit_names if self.mission is not None else ())
+        return names + (tuple(chance_name(k) for k in CHANCE_LIMITS) if self.uncertainty is not None else ())
 
     def limit_value(self, name: str) -> float:
         """The value of a named limit (SI), or None when the problem does not set it."""
         if name.startswith("slip_limit["):
             return self.mission.conditions[self.mission.limit_names.index(name)].slip_limit
+        if name.startswith("chance["):
+            return self.chance[limit_kind(name)][0] if limit_kind(name) in self.chance else None
         return self.limits.get(name)
+
+    def chance_probability(self, name: str) -> Optional[float]:
+        """The probability of a chance limit (by kind, "sinkage", or limit name), or None."""
+        entry = self.chance.get(limit_kind(name))
+        return None if entry is None else entry[1]
+
+    @property
+    def statistic_label(self) -> str:
+        """The objective as a statistic, e.g. "q0.1(drawbar_pull)", "CVaR0.1(drawbar_pull)",
+        "E(drawbar_pull)"; the objective's name for a problem without uncertainty."""
+        if self.uncertainty is None:
+            return self.objective
+        prefix = {"mean": "E", "quantile": f"q{self.level:g}", "cvar": f"CVaR{self.level:g}"}[self.statistic]
+        return f"{prefix}({self.objective})"
 
     @property
     def free(self) -> tuple[str, ...]:
@@ -199,7 +267,7 @@ class Problem:
                  f"load     W = {self.load:.6g} N per wheel" + (f"  ({self.load_note})" if self.load_note else ""),
                  f"soil     gravity {float(self.soil.gravity):g} m/s^2; model {self.model.label}"]
         if self.mission is None:
-            lines.append(f"maximize {self.objective} at slip{'s' if len(self.slips) > 1 else ''} {slips}"
+            lines.append(f"maximize {self.statistic_label} at slip{'s' if len(self.slips) > 1 else ''} {slips}"
                          + ("  (averaged)" if len(self.slips) > 1 else ""))
         else:
             lines += _describe_mission(self)
@@ -210,10 +278,78 @@ class Problem:
         for name, value in self.limits.items():
             unit, factor = DISPLAY_UNITS.get(name, (LIMIT_UNITS[name], 1.0))
             sign = ">=" if name in LOWER_LIMITS else "<="
-            lines.append(f"limit    {name:11s} {sign} {value * factor:.6g} {unit}")
-        if not self.limits:
+            where = "  (at the nominal soil)" if self.uncertainty is not None and name != "wheel_mass" else ""
+            lines.append(f"limit    {name:11s} {sign} {value * factor:.6g} {unit}{where}")
+        if self.uncertainty is not None:
+            lines += _describe_robust(self)
+        if not self.limits and not self.chance:
             lines.append("limits   none")
         return "\n".join(lines)
+
+
+def exceedance_words(kind: str, value: float) -> str:
+    """The event of violating a limit of a `CHANCE_LIMITS` kind: "P(sinkage > 0.045 m)", "P(drawbar_pull < 0 N)"."""
+    quantity, sign = ("drawbar_pull", "<") if kind in CHANCE_LOWER else (kind, ">")
+    return f"P({quantity} {sign} {value:g} {LIMIT_UNITS[kind]})"
+
+
+def chance_words(kind: str, value: float, probability: float) -> str:
+    """A chance limit in words: "P(sinkage > 0.045 m) <= 0.05", "P(drawbar_pull < 0 N) <= 0.05"."""
+    return f"{exceedance_words(kind, value)} <= {probability:g}"
+
+
+def _describe_robust(problem: "Problem") -> list[str]:
+    u = problem.uncertainty
+    covs = ", ".join(f"{k} {v:g}" for k, v in u.cov.items()) or "none"
+    lines = [f"soil     uncertain ({u.distribution}; cov {covs}"
+             + (", correlations " + ", ".join(f"{a},{b} {r:g}" for (a, b), r in u.correlation.items())
+                if u.correlation else "") + ")",
+             f"samples  {u.samples} for the design (seed {u.seed}), {u.verification_samples} fresh ones to verify it",
+             f"statistic {problem.statistic_label}"
+             + ("" if problem.statistic == "mean" else f" (lower tail, level {problem.level:g})")]
+    for kind, (value, probability) in problem.chance.items():
+        lines.append(f"chance   {chance_words(kind, value, probability)}")
+    return lines
+
+
+def _check_robust(where: str, problem: "Problem") -> None:
+    """Validate (and normalise) uncertainty, statistic, level and chance limits."""
+    if problem.statistic not in STATISTICS:
+        raise ProblemError(f"{where}: statistic = {problem.statistic!r} is not one of {', '.join(STATISTICS)}")
+    level = problem.level
+    if isinstance(level, bool) or not isinstance(level, (int, float)) or not 0.0 < float(level) < 1.0:
+        raise ProblemError(f"{where}: level = {level!r} must be a tail probability in (0, 1)")
+    object.__setattr__(problem, "level", float(level))
+    if problem.uncertainty is None:
+        if problem.statistic != "mean":
+            raise ProblemError(f"{where}: statistic = {problem.statistic!r} needs soil uncertainty "
+                               "(an [uncertainty] section, Problem.uncertainty)")
+        if problem.chance:
+            raise ProblemError(f"{where}: chance limits {sorted(problem.chance)} need soil uncertainty "
+                               "(an [uncertainty] section, Problem.uncertainty)")
+        return
+    if not isinstance(problem.uncertainty, Uncertainty):
+        raise ProblemError(f"{where}: uncertainty must be a flexwheel_jax.design.uncertainty.Uncertainty")
+    if problem.mission is not None:
+        raise ProblemError(f"{where}: [uncertainty] with [vehicle]: robust mission problems are not supported "
+                           "yet; give a single-point problem ([load]) or drop [uncertainty]")
+    chance = {}
+    for name, entry in problem.chance.items():
+        if name not in CHANCE_LIMITS:
+            raise ProblemError(f"{where}: unknown chance limit {name!r}; allowed: {', '.join(CHANCE_LIMITS)}")
+        value, probability = (float(v) for v in entry)
+        if not math.isfinite(value) or (name not in CHANCE_LOWER and value <= 0):
+            raise ProblemError(f"{where}: chance limit {name} value = {value:g} must be a "
+                               f"{'finite' if name in CHANCE_LOWER else 'positive'} number ({LIMIT_UNITS[name]})")
+        if not 0.0 < probability < 1.0:
+            raise ProblemError(f"{where}: chance limit {name} probability = {probability:g} is outside (0, 1)")
+        u = problem.uncertainty
+        if u.confidence is not None and u.design_probability(probability) <= 0:
+            raise ProblemError(f"{where}: chance limit {name} probability = {probability:g} with confidence "
+                               f"{u.confidence:g} on {u.samples} samples leaves nothing to enforce (p - z sqrt(p (1 - p)"
+                               " / n) <= 0): raise [uncertainty] samples or lower confidence")
+        chance[name] = (value, probability)
+    object.__setattr__(problem, "chance", {k: chance[k] for k in CHANCE_LIMITS if k in chance})
 
 
 def _describe_mission(problem: "Problem") -> list[str]:
@@ -282,6 +418,7 @@ def problem_from_dict(data: Mapping[str, Any], source: str = "<problem>", name: 
     """Build a `Problem` from the parsed TOML mapping (see `load_problem`)."""
     reader = _Reader(source)
     top = dict(data)
+    uncertainty = read_uncertainty(top["uncertainty"], source) if "uncertainty" in data else None
     name = top.pop("name", name)
     top.pop("description", None)
     reader.unknown("", top, _SECTIONS, what="section")
@@ -295,6 +432,10 @@ def problem_from_dict(data: Mapping[str, Any], source: str = "<problem>", name: 
     model = _read_model(reader, dict(top.get("model", {})), wheel_table, objective_table)
     wheel = _read_wheel(reader, wheel_table, model)
     mission = None
+    if "vehicle" in top and uncertainty is not None:
+        raise ProblemError(f"{source}: [uncertainty] with [vehicle]: robust mission problems are not supported "
+                           "yet; give a single-point problem ([load]) or drop [uncertainty]")
+    statistic = dict(statistic="mean", level=0.1)
     if "vehicle" in top:
         if "load" in top:
             raise ProblemError(f"{source}: give either [load] (a single-point problem) or [vehicle] and "
@@ -309,14 +450,16 @@ def problem_from_dict(data: Mapping[str, Any], source: str = "<problem>", name: 
             if section in top:
                 raise ProblemError(f"{source}: [{section}] needs a mission: add a [vehicle] section")
         load, load_note = _read_load(reader, top, soil)
+        statistic = _read_statistic(reader, objective_table, uncertainty is not None)
         objective, slips = _read_objective(reader, objective_table)
     bounds = _read_variables(reader, top)
-    limits = _read_limits(reader, dict(top.get("limits", {})), mission is not None)
+    limits, chance = _read_limits(reader, dict(top.get("limits", {})), mission is not None, uncertainty is not None)
     mass = _read_mass(reader, dict(top.get("mass_model", {})))
     pareto = _read_pareto(reader, top["pareto"]) if "pareto" in top else None
     return Problem(soil=soil, wheel=wheel, load=load, bounds=bounds, objective=objective, slips=slips,
                    model=model, limits=limits, mass_model=mass, name=str(name), source=source,
-                   load_note=load_note, mission=mission, pareto=pareto)
+                   load_note=load_note, mission=mission, pareto=pareto, uncertainty=uncertainty, chance=chance,
+                   **statistic)
 
 
 def _preset_key(name: str) -> str:
@@ -421,6 +564,19 @@ def _read_load(reader: _Reader, top: dict, soil: Soil) -> tuple[float, str]:
     return load, f"{mass:g} kg x {gravity:g} m/s^2 / {count} wheels"
 
 
+def _read_statistic(reader: _Reader, table: dict, uncertain: bool) -> dict:
+    """[objective] statistic ("mean" | "quantile" | "cvar") and level (a tail probability), popped."""
+    statistic = table.pop("statistic", "mean")
+    level = table.pop("level", 0.1)
+    if statistic not in STATISTICS:
+        reader.fail("objective", "statistic", f"{statistic!r} is not one of {', '.join(STATISTICS)}")
+    if statistic != "mean" and not uncertain:
+        reader.fail("objective", "statistic", f"{statistic!r} needs an [uncertainty] section (soil samples)")
+    level = reader.number("objective", "level", level, low=0.0, low_inclusive=False, high=1.0,
+                          high_inclusive=False, unit="-")
+    return dict(statistic=statistic, level=level)
+
+
 def _read_objective(reader: _Reader, table: dict) -> tuple[str, tuple[float, ...]]:
     reader.unknown("objective", table, ("maximize", "slip", "slips", "sinkage_model"))
     objective = table.get("maximize", "drawbar_pull")
@@ -466,19 +622,53 @@ def _read_variables(reader: _Reader, top: dict) -> dict[str, tuple[float, float]
     return bounds
 
 
-def _read_limits(reader: _Reader, table: dict, mission: bool = False) -> dict[str, float]:
-    """[limits]: SI values, except gradeability (deg) and mission_energy (Wh/km), converted here."""
-    allowed = LIMITS + (MISSION_LIMITS if mission else ())
+def _read_limits(reader: _Reader, table: dict, mission: bool = False,
+                 uncertain: bool = False) -> tuple[dict[str, float], dict[str, tuple[float, float]]]:
+    """[limits]: (plain limits, chance limits). Plain numbers are SI values, except gradeability (deg)
+    and mission_energy (Wh/km), converted here; an inline table { value, probability } is a chance
+    limit (needs [uncertainty]; sinkage, torque, deformation, drawbar_pull_min)."""
+    allowed = LIMITS + (MISSION_LIMITS if mission else ()) + (("drawbar_pull_min",) if not mission else ())
     for key in MISSION_LIMITS:
         if key in table and not mission:
             reader.fail("limits", key, "is a mission limit: it needs [vehicle] and [[conditions]]")
     reader.unknown("limits", table, allowed)
-    limits = {}
+    limits, chance = {}, {}
     for key, value in table.items():
         unit, factor = DISPLAY_UNITS.get(key, (LIMIT_UNITS[key], 1.0))
+        if isinstance(value, Mapping) or key == "drawbar_pull_min":
+            chance[key] = _read_chance(reader, key, value, uncertain)
+            continue
         high = 45.0 if key == "gradeability" else None
         limits[key] = reader.number("limits", key, value, low=0.0, low_inclusive=False, high=high, unit=unit) / factor
-    return limits
+    return limits, chance
+
+
+def _read_chance(reader: _Reader, key: str, value, uncertain: bool) -> tuple[float, float]:
+    """One chance limit { value = L, probability = p } of [limits] (L SI, p in (0, 1))."""
+    form = "{ value = ..., probability = ... }"
+    if not isinstance(value, Mapping):
+        reader.fail("limits", key, f"expected a chance limit {form} (P(drawbar pull < value) <= probability), "
+                    f"got {value!r}")
+    if key not in CHANCE_LIMITS:
+        reader.fail("limits", key, f"takes a plain number: {key} does not depend on the soil "
+                    f"(chance limits: {', '.join(CHANCE_LIMITS)})")
+    if not uncertain:
+        reader.fail("limits", key, f"a chance limit {form} needs an [uncertainty] section; give a number for "
+                    "a limit at the nominal soil")
+    for field in value:
+        if field not in ("value", "probability"):
+            reader.fail("limits", f"{key}.{field}", "unknown key of a chance limit; allowed: value, probability")
+    for field in ("value", "probability"):
+        if field not in value:
+            reader.fail("limits", f"{key}.{field}", f"missing; a chance limit is {form}")
+    unit = LIMIT_UNITS[key]
+    if key in CHANCE_LOWER:
+        limit = reader.number("limits", f"{key}.value", value["value"], unit=unit)
+    else:
+        limit = reader.number("limits", f"{key}.value", value["value"], low=0.0, low_inclusive=False, unit=unit)
+    probability = reader.number("limits", f"{key}.probability", value["probability"], low=0.0,
+                                low_inclusive=False, high=1.0, high_inclusive=False, unit="-")
+    return limit, probability
 
 
 def read_mission(reader: _Reader, top: dict) -> Mission:

@@ -17,6 +17,8 @@ In general (minimised objectives, lower limits, the smooth rows of a mission) th
 with dg_j/dL_k by central differences of the compiled constraint functions (relative step
 1e-5); for g = c/L - 1 that is the formula above (dg/dL = -c/L^2 = -1/L where active).
 Mission objectives and limits are reported in Wh/km (energy) and degrees (gradeability).
+A chance limit's row is a smoothed quantile against its limit (`design.robust`); its multiplier
+is the value of relaxing the limit's value L at the same probability.
 """
 
 from __future__ import annotations
@@ -30,10 +32,11 @@ from typing import Any, Optional, Union
 import numpy as np
 
 from .mission import wh_per_km
-from .problem import DISPLAY_UNITS, LIMIT_UNITS, LOWER_LIMITS, OBJECTIVE_UNITS, VARIABLE_UNITS, VARIABLES, Problem
+from .problem import (CHANCE_LIMITS, DISPLAY_UNITS, LIMIT_UNITS, LOWER_LIMITS, OBJECTIVE_UNITS, VARIABLE_UNITS,
+                      VARIABLES, Problem, chance_name, chance_words, exceedance_words, limit_kind)
 
 __all__ = ["DesignResult", "limit_multipliers", "bound_multipliers", "multiplier_sentences", "display_objective",
-           "limit_quantity", "limit_words", "mission_fields"]
+           "limit_quantity", "limit_words", "mission_fields", "robust_fields", "robust_lines"]
 
 # (step in the limit's unit, words for one step) used in the sentences.
 _LIMIT_STEPS = {
@@ -44,6 +47,7 @@ _LIMIT_STEPS = {
     "gradeability": (math.radians(1.0), "one more degree of required gradeability"),
     "mission_energy": (3.6, "one more Wh/km of energy budget"),
     "slip_limit": (0.01, "0.01 more allowed operating slip"),
+    "drawbar_pull_min": (1.0, "one more N of required drawbar pull"),
 }
 _VARIABLE_STEPS = {"diameter": (1e-3, "1 mm"), "width": (1e-3, "1 mm"), "lam": (0.01, "0.01")}
 _OBJECTIVE_WORDS = {"drawbar_pull": "N of drawbar pull", "drawbar_pull_coefficient": "of drawbar pull coefficient",
@@ -93,6 +97,12 @@ class DesignResult:
         conditions: per mission condition: name, slope_deg, load (N per wheel), required_pull
             (N per wheel), operating_slip, sinkage (m), torque (N m), energy (Wh/km), flags.
         (For a mission problem `objective` is in the display unit, Wh/km, kg or deg.)
+        robust: for a robust problem (`Problem.uncertainty`): the statistics on the design samples
+            (`design_samples`), and after `optimize`'s verification the fresh-sample statistics of the
+            robust and the nominal optimum (`design.verification`: `robust`, `nominal`,
+            `nominal_design`, timings).
+        robust_samples: per-sample drawbar pull, sinkage and validity of both designs on the
+            verification samples (numpy; not serialised), for figures.
         problem: the `Problem` (not serialised; its summary is).
     """
 
@@ -134,6 +144,8 @@ class DesignResult:
     mission_energy: float = math.nan
     gradeability: float = math.nan
     conditions: list = dataclasses.field(default_factory=list)
+    robust: dict = dataclasses.field(default_factory=dict)
+    robust_samples: Optional[dict] = dataclasses.field(default=None, repr=False)
     problem: Optional[Problem] = dataclasses.field(default=None, repr=False)
 
     @property
@@ -145,7 +157,7 @@ class DesignResult:
         """JSON-ready dictionary (floats, lists, strings; NaN becomes null)."""
         out = {}
         for field in dataclasses.fields(self):
-            if field.name == "problem":
+            if field.name in ("problem", "robust_samples"):
                 continue
             out[field.name] = _plain(getattr(self, field.name))
         if self.problem is not None:
@@ -156,6 +168,14 @@ class DesignResult:
                                       f: float(getattr(p.model, f)) for f in ("a0", "a1", "lug_effect")}),
                                   bounds={k: list(v) for k, v in p.bounds.items()}, limits=dict(p.limits),
                                   gravity=float(p.soil.gravity))
+            if p.uncertainty is not None:
+                u = p.uncertainty
+                out["problem"].update(
+                    statistic=p.statistic, level=p.level,
+                    chance={k: dict(value=v, probability=q) for k, (v, q) in p.chance.items()},
+                    uncertainty=dict(samples=u.samples, seed=u.seed, distribution=u.distribution, cov=dict(u.cov),
+                                     correlation={f"{a},{b}": r for (a, b), r in u.correlation.items()},
+                                     verification_samples=u.verification_samples, confidence=u.confidence))
         return out
 
     def to_json(self, path: Union[str, Path, None] = None, indent: int = 2) -> str:
@@ -174,7 +194,7 @@ class DesignResult:
         lines += [title, "=" * len(title)]
         if p is not None and p.mission is None:
             slips = ", ".join(f"{s:g}" for s in p.slips)
-            lines.append(f"maximize {p.objective} at slip {slips} (model {p.model.label}); "
+            lines.append(f"maximize {p.statistic_label} at slip {slips} (model {p.model.label}); "
                          f"W = {p.load:.6g} N per wheel" + (f" ({p.load_note})" if p.load_note else ""))
         elif p is not None:
             vehicle = p.mission.vehicle
@@ -198,12 +218,13 @@ class DesignResult:
         lines.append("")
         lines.append(f"{'quantity':<26}{'value':>12}  {'unit':<5}{'limit':>10}{'slack':>9}  multiplier")
         obj_unit = self.objective_unit
+        marked = p.statistic_label if p is not None else self.objective_name
         for name, value, unit in self._quantity_rows():
-            mark = " *" if name == self.objective_name else ""
+            mark = " *" if name == marked else ""
             limit, slack, mult = "", "", ""
             if name in self.limits:
                 info = self.limits[name]
-                kind = name.split("[")[0]
+                kind = limit_kind(name)
                 display, factor = DISPLAY_UNITS.get(kind, (LIMIT_UNITS[kind], 1.0))
                 objective_factor = display_objective(p, 1.0)[0] if p is not None else 1.0
                 limit = f"{info['limit'] * factor:.5g}"
@@ -213,7 +234,9 @@ class DesignResult:
                 elif info["active"]:
                     mult = f"active: {info['multiplier'] * objective_factor / factor:.4g} {obj_unit}/{display}"
             lines.append(f"{name + mark:<26}{value:>12.6g}  {unit:<5}{limit:>10}{slack:>9}  {mult}")
-        lines.append("(* objective)")
+        lines.append("(* objective" + ("; limits without chance[] at the nominal soil, chance[q] rows: the "
+                                       "smoothed quantile of q at the limit's probability, design samples)"
+                                       if p is not None and p.uncertainty is not None else ")"))
         if self.conditions:
             lines.append("")
             lines.append(f"{'condition':<16}{'slope':>7}{'load':>9}{'pull':>9}{'slip':>8}{'sinkage':>9}"
@@ -232,6 +255,9 @@ class DesignResult:
             for conflict in self.conflicts:
                 lines.append("  cannot be met together: " + " and ".join(
                     _limit_words(name, self.problem) for name in conflict["limits"]))
+        if self.robust:
+            lines.append("")
+            lines += robust_lines(self.robust, p)
         if "stationarity" in self.kkt:
             k = self.kkt
             lines.append("")
@@ -245,18 +271,26 @@ class DesignResult:
 
     def _quantity_rows(self) -> list[tuple[str, float, str]]:
         """(name, value, unit) of the quantity table: single-point or mission quantities."""
+        p = self.problem
+        if p is not None and p.uncertainty is not None:
+            rows = [(p.statistic_label, self.objective, self.objective_unit)]
+            rows += [(n, info["value"], info["unit"]) for n, info in self.limits.items() if n.startswith("chance[")]
+            return rows + self._single_point_rows()
         if self.problem is None or self.problem.mission is None:
-            return [("drawbar_pull", self.drawbar_pull, "N"),
-                    ("drawbar_pull_coefficient", self.drawbar_pull_coefficient, "-"),
-                    ("tractive_efficiency", self.tractive_efficiency, "-"),
-                    ("wheel_mass", self.wheel_mass, "kg"), ("sinkage", self.sinkage, "m"),
-                    ("deformation", self.deformation, "m"), ("torque", self.torque, "N·m")]
+            return self._single_point_rows()
         rows = [("mission_energy", self.mission_energy, "Wh/km"), ("total_wheel_mass", self.total_wheel_mass, "kg"),
                 ("gradeability", self.gradeability, "deg"), ("wheel_mass", self.wheel_mass, "kg"),
                 ("sinkage", self.sinkage, "m"), ("deformation", self.deformation, "m"),
                 ("torque", self.torque, "N·m")]
         rows += [(f"slip_limit[{c['name']}]", c["operating_slip"], "-") for c in self.conditions]
         return rows
+
+    def _single_point_rows(self) -> list[tuple[str, float, str]]:
+        return [("drawbar_pull", self.drawbar_pull, "N"),
+                    ("drawbar_pull_coefficient", self.drawbar_pull_coefficient, "-"),
+                    ("tractive_efficiency", self.tractive_efficiency, "-"),
+                    ("wheel_mass", self.wheel_mass, "kg"), ("sinkage", self.sinkage, "m"),
+                ("deformation", self.deformation, "m"), ("torque", self.torque, "N·m")]
 
     def __str__(self) -> str:
         return self.table()
@@ -266,7 +300,9 @@ def _limit_words(name: str, problem: Optional[Problem]) -> str:
     """A limit in words, "sinkage <= 0.045 m", "gradeability >= 20 deg", "slip_limit[wall] <= 0.5"."""
     if problem is None or problem.limit_value(name) is None:
         return name
-    kind = name.split("[")[0]
+    kind = limit_kind(name)
+    if name.startswith("chance["):
+        return chance_words(kind, *problem.chance[kind])
     unit, factor = DISPLAY_UNITS.get(kind, (LIMIT_UNITS[kind], 1.0))
     if kind == "slip_limit":
         return f"operating slip in {name[len(kind) + 1:-1]} <= {problem.limit_value(name):g}"
@@ -316,7 +352,10 @@ def display_objective(problem: Problem, value: float) -> tuple[float, str]:
 
 def limit_quantity(problem: Problem, name: str, limit: float, excess: float) -> float:
     """The limited quantity from its row's excess: L (1 + g) for upper ratio rows, L (1 - g) for a lower
-    one; for the smooth rows (gradeability, slip limits) the limit itself, shifted by the row's value."""
+    one; for the smooth rows (gradeability, slip limits) the limit itself, shifted by the row's value.
+    Chance rows: the smoothed quantile, L (1 + g) (upper), L - g W for drawbar pull (W the nominal load)."""
+    if name == chance_name("drawbar_pull_min"):
+        return limit - excess * problem.load
     if name in LOWER_LIMITS:
         return limit * (1.0 - excess) if name != "gradeability" else limit
     if name.startswith("slip_limit["):
@@ -370,13 +409,17 @@ def multiplier_sentences(problem: Problem, multipliers: dict, active: list, boun
     """The multipliers in words, e.g. "one more kg of wheel mass is worth 41.2 N of drawbar pull"
     (maximised objectives) or "one more kg of wheel mass changes mission_energy by -12 Wh/km"."""
     words = _OBJECTIVE_WORDS[problem.objective]
+    if problem.uncertainty is not None:
+        words = f"{words.split(' of ')[0]} of {problem.statistic_label}".lstrip()
     factor, _ = display_objective(problem, 1.0)
     sentences = []
     for name in active:
-        kind = name.split("[")[0]
+        kind = limit_kind(name)
         step, phrase = _LIMIT_STEPS[kind]
         if kind == "slip_limit":
             phrase += f" in {name[len(kind) + 1:-1]}"
+        if name.startswith("chance["):
+            phrase += f" in {chance_words(kind, *problem.chance[kind])}"
         worth = multipliers[name] * step * factor
         if problem.sense > 0:
             extra = f" ({worth * problem.load:.4g} N of drawbar pull)" if problem.objective == "drawbar_pull_coefficient" else ""
@@ -390,3 +433,105 @@ def multiplier_sentences(problem: Problem, multipliers: dict, active: list, boun
         verb = "is worth" if problem.sense > 0 else "would save"
         sentences.append(f"{direction} bound of {name} by {phrase} {verb} {value * step * factor:.4g} {words}")
     return sentences
+
+
+def robust_fields(problem: Problem, q: dict) -> dict:
+    """`DesignResult.robust` of one design from its quantities: the statistics on the n design samples
+    (smoothed, as the optimiser sees them) and each set chance limit's smoothed quantile and exact
+    exceedance fraction there (invalid samples counted)."""
+    if problem.uncertainty is None:
+        return {}
+    chance = {}
+    for k, kind in enumerate(CHANCE_LIMITS):
+        if kind in problem.chance:
+            value, probability = problem.chance[kind]
+            chance[chance_name(kind)] = dict(limit=value, probability=probability, unit=LIMIT_UNITS[kind],
+                                             design_probability=problem.uncertainty.design_probability(probability),
+                                             smoothed_quantile=float(q["chance_quantile"][k]),
+                                             exceedance_fraction=float(q["chance_probability"][k]))
+    return dict(statistic=problem.statistic, level=problem.level, label=problem.statistic_label,
+                design_samples=dict(samples=problem.uncertainty.samples, seed=problem.uncertainty.seed,
+                                    mean=float(q["sample_objective_mean"]),
+                                    quantile=float(q["sample_objective_quantile"]),
+                                    cvar=float(q["sample_objective_cvar"]),
+                                    invalid_fraction=float(q["sample_invalid_fraction"]), chance=chance))
+
+
+def _cell(interval: Optional[dict], digits: int = 5) -> str:
+    if interval is None:
+        return ""
+    return f"{interval['estimate']:.{digits}g} [{interval['lower']:.{digits}g}, {interval['upper']:.{digits}g}]"
+
+
+def _probability_cell(check: Optional[dict]) -> str:
+    if check is None:
+        return ""
+    v = check["violation_probability"]
+    text = f"{v['estimate']:.4f} [{v['lower']:.4f}, {v['upper']:.4f}]"
+    return text + (f" {check['verdict']}" if check.get("verdict") else "")
+
+
+def _tail_label(problem: Problem, name: str, tail: str) -> str:
+    """The statistic of a quantity in its bad tail: "q0.9(sinkage)" (upper tail, level 0.1),
+    "CVaR0.1(sinkage, upper tail)"; the quantile when the objective's statistic is the mean."""
+    if problem.statistic == "cvar":
+        return f"CVaR{problem.level:g}({name}, {tail} tail)"
+    probability = problem.level if tail == "lower" else 1.0 - problem.level
+    return f"q{probability:g}({name})"
+
+
+def robust_rows(robust: dict, problem: Problem) -> list[tuple[str, str, str, str]]:
+    """(quantity, unit, robust design, nominal design) rows of the verification comparison."""
+    designs = [robust["robust"], robust["nominal"]]
+    unit = OBJECTIVE_UNITS[problem.objective]
+    rows = [(problem.statistic_label, unit) + tuple(_cell(d["objective"]["statistic"]) for d in designs)]
+    if problem.statistic != "mean":
+        rows.append((f"E({problem.objective})", unit) + tuple(_cell(d["objective"]["mean"]) for d in designs))
+    for name, info in designs[0]["quantities"].items():
+        if name == problem.objective:
+            continue
+        quantity_unit = LIMIT_UNITS.get(name, "N")
+        rows.append((f"E({name})", quantity_unit) + tuple(_cell(d["quantities"][name]["mean"]) for d in designs))
+        rows.append((_tail_label(problem, name, info["tail"]), quantity_unit)
+                    + tuple(_cell(d["quantities"][name]["statistic"]) for d in designs))
+    for name, check in designs[0]["limits"].items():
+        kind = limit_kind(name)
+        words = (chance_words(kind, check["limit"], check["probability"]) if check["probability"] is not None
+                 else exceedance_words(kind, check["limit"]))
+        rows.append((words, "-") + tuple(_probability_cell(d["limits"].get(name)) for d in designs))
+    rows.append(("invalid samples", "-") + tuple(f"{d['invalid']} of {d['samples']}" for d in designs))
+    return rows
+
+
+def robust_lines(robust: dict, problem: Optional[Problem]) -> list[str]:
+    """Lines of the robust section of `DesignResult.table`: design-sample statistics, then the
+    fresh-sample verification of the robust and the nominal optimum (95 % intervals)."""
+    if problem is None:
+        return []
+    u = problem.uncertainty
+    d = robust["design_samples"]
+    lines = [f"soil uncertainty: {d['samples']} design samples (seed {d['seed']}): {robust['label']} = "
+             f"{d[robust['statistic']]:.6g} (smoothed), mean {d['mean']:.6g}; invalid samples "
+             f"{100 * d['invalid_fraction']:.2f} %"]
+    for name, c in d["chance"].items():
+        backed_off = (f" (enforced at {c['design_probability']:.4g}, confidence {u.confidence:g})"
+                      if u.confidence is not None else "")
+        lines.append(f"  {chance_words(limit_kind(name), c['limit'], c['probability'])}{backed_off}: smoothed "
+                     f"quantile {c['smoothed_quantile']:.5g} {c['unit']}, exceedance on the design samples "
+                     f"{c['exceedance_fraction']:.4f}")
+    if "robust" not in robust:
+        if robust.get("verification"):
+            lines.append(f"verification: {robust['verification']}")
+        return lines
+    nominal = robust["nominal_design"]
+    lines.append(f"verified on {robust['verification_samples']} fresh samples (seed {robust['verification_seed']}), "
+                 f"95 % intervals; nominal design: the optimum of the same problem without [uncertainty] "
+                 f"(chance limits at the nominal soil), D = {nominal['design'][0]:.4g} m, B = "
+                 f"{nominal['design'][1]:.4g} m, lam = {nominal['design'][2]:.4g} ({nominal['status']})")
+    rows = [("quantity", "unit", "robust design", "nominal design")] + robust_rows(robust, problem)
+    widths = [max(len(r[k]) for r in rows) for k in range(4)]
+    for row in rows:
+        lines.append("  " + "  ".join(cell.ljust(w) for cell, w in zip(row, widths)).rstrip())
+    lines.append(f"  (distribution {u.distribution}; verification {robust['verification_seconds']:.2f} s, nominal "
+                 f"optimum {nominal['wall_time']:.2f} s)")
+    return lines

@@ -10,6 +10,8 @@ quantity or of a limit (large x is bad), "lower" the tail of a maximised one (sm
                           upper: min_t  t + E[max(0, X - t)] / beta   (mean of the worst beta)
                           lower: -CVaR_beta(-X)
     smoothed_quantile     VaR_beta (P(X > q) = beta, upper) of the Gaussian-kernel-smoothed CDF
+    smoothed_cvar         CVaR_beta of the same smoothed distribution: the RU function of X + hZ
+                          at its optimal t = smoothed_quantile (smooth in x, for optimisation)
     exceedance_probability  P(X > threshold) with the indicator smoothed by Phi(./h)
 
 The numpy helpers (`probability_interval`, `quantile_interval`, `mean_interval`,
@@ -39,6 +41,7 @@ __all__ = [
     "cvar_objective",
     "cvar",
     "smoothed_quantile",
+    "smoothed_cvar",
     "exceedance_probability",
     "exceedance_probability_exact",
     "probability_interval",
@@ -53,6 +56,8 @@ TAILS = ("upper", "lower")
 def _check(level: float, tail: str, closed: bool = False) -> float:
     if tail not in TAILS:
         raise ValueError(f"tail = {tail!r} is not one of {', '.join(TAILS)}")
+    if isinstance(level, jax.core.Tracer):
+        return level                    # a traced level (one compiled kernel for every level): unchecked
     level = float(level)
     if not (0.0 < level < 1.0 or (closed and level == 1.0)):
         raise ValueError(f"level = {level:g} is outside (0, 1{']' if closed else ')'} (a tail probability)")
@@ -161,7 +166,7 @@ def smoothed_quantile(values: Float[ArrayLike, " n"], level: float, tail: str = 
     return _smoothed_quantile(x, h, level, tail)
 
 
-@functools.partial(jax.jit, static_argnames=("level", "tail"))
+@functools.partial(jax.jit, static_argnames=("tail",))
 def _smoothed_quantile(x, h, level, tail):
     # Jitted so that eager calls reuse one compiled solve (the residual is a new closure per call).
     h = silverman_bandwidth(x) if h is None else h
@@ -175,9 +180,50 @@ def _smoothed_quantile(x, h, level, tail):
     lower = jnp.min(fixed_x) - 12.0 * fixed_h
     upper = jnp.max(fixed_x) + 12.0 * fixed_h
     p = 1.0 - level if tail == "upper" else level
-    guess = jnp.sort(fixed_x)[min(int(p * x.shape[0]), x.shape[0] - 1)]
+    index = jnp.clip(jnp.floor(p * x.shape[0]).astype(jnp.int32), 0, x.shape[0] - 1)
+    guess = jnp.sort(fixed_x)[index]
     root, _ = increasing_root(residual, lower, upper, guess, atol=1e-9 * fixed_h)
     return root
+
+
+def smoothed_cvar(values: Float[ArrayLike, " n"], level: float, tail: str = "upper",
+                  bandwidth: Float[ArrayLike, ""] | None = None,
+                  quantile: Float[ArrayLike, ""] | None = None) -> Float[Array, ""]:
+    """CVaR_beta of the Gaussian-kernel-smoothed distribution X + hZ (units of x).
+
+    The Rockafellar–Uryasev function of the smoothed distribution (upper tail),
+
+        F_h(t) = t + mean(E[(x_i + h Z - t)^+]) / beta = t + h mean(G((x_i - t) / h)) / beta,
+        G(u) = u Phi(u) + phi(u),
+
+    is convex in t with F_h'(t) = 1 - mean(Phi((x_i - t)/h)) / beta: its minimiser t* is the
+    `smoothed_quantile` q_h, found exactly (a 1-D root) at every call. By Danskin's theorem the
+    derivative of min_t F_h with respect to x (and h) is that of F_h at fixed t = t*, so t*
+    carries no derivative (`stop_gradient`) and the auxiliary variable never reaches an
+    optimiser: dCVaR_h/dx_i = Phi((x_i - t*)/h) / (beta n) (+ the bandwidth's share), a smooth
+    version of the sorted formula's weights 1{x_i > VaR} / (beta n). Lower tail: -CVaR_h(-x).
+
+    Bias: CVaR_h is the CVaR of X + hZ. For a normal X it is mu + sqrt(sigma^2 + h^2) phi(z)/beta
+    (upper), so the distance from the mean grows by sqrt(1 + h^2/sigma^2) - 1 ~ h^2/(2 sigma^2),
+    2.6 % at Silverman's h for n = 2048, the same relative bias as `smoothed_quantile`, on the
+    conservative side. As h -> 0 it tends to `cvar`.
+
+    `quantile`: the `smoothed_quantile` of the same values, level, tail and bandwidth when it is
+    already known (it is then not solved again).
+    """
+    level = _check(level, tail)
+    x = jnp.asarray(values)
+    y = x if tail == "upper" else -x
+    h = silverman_bandwidth(y) if bandwidth is None else jnp.asarray(bandwidth, x.dtype)
+    if quantile is None:
+        t = _smoothed_quantile(y, h, level, "upper")
+    else:
+        t = jnp.asarray(quantile, x.dtype) if tail == "upper" else -jnp.asarray(quantile, x.dtype)
+    t = jax.lax.stop_gradient(t)
+    u = (y - t) / h
+    density = jnp.exp(-0.5 * u * u) / math.sqrt(2.0 * math.pi)
+    value = t + h * jnp.mean(u * ndtr(u) + density) / level
+    return value if tail == "upper" else -value
 
 
 def exceedance_probability(values: Float[ArrayLike, " n"], threshold: Float[ArrayLike, ""],

@@ -27,12 +27,19 @@ the wheel and is left to the model's status flags.
     cov = { n = 0.05, kc = 0.3, kphi = 0.2, c = 0.3, phi = 0.05, K = 0.2, density = 0.03 }
     correlation = { "n,kphi" = -0.5 }
     verification_samples = 100000
+    confidence = 0.95           # optional: back chance limits off for the design samples' noise
+
+`confidence` c (optional, in (0.5, 1)): each chance limit P <= p is enforced on the n design
+samples at p' = p - z_c sqrt(p (1 - p) / n), z_c = Phi^-1(c), so that the probability on
+fresh soil stays below p with about confidence c despite the design samples' sampling noise
+(a one-sided normal bound of the binomial fraction; `Uncertainty.design_probability`).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+from statistics import NormalDist
 from typing import Any, Mapping
 
 import jax.numpy as jnp
@@ -41,7 +48,7 @@ from jaxtyping import Array, Float
 
 from ..params import OPERATING_RANGES, SOIL_RANGES, Soil, _in_range, _interval
 from ..sensitivity import UNCERTAIN_SOIL_FIELDS
-from .problem import ProblemError, _Reader
+from .schema import ProblemError, _Reader
 
 __all__ = [
     "UNCERTAIN_FIELDS",
@@ -65,7 +72,7 @@ VERIFICATION_SEED_OFFSET = 1_000_003
 MAX_RESAMPLING_ROUNDS = 100
 
 _SECTION = "uncertainty"
-_KEYS = ("samples", "seed", "distribution", "cov", "correlation", "verification_samples")
+_KEYS = ("samples", "seed", "distribution", "cov", "correlation", "verification_samples", "confidence")
 _RANGES = {**SOIL_RANGES, "load": OPERATING_RANGES["load"]}
 
 
@@ -99,6 +106,8 @@ class Uncertainty:
             standard normals (Gaussian copula); both fields must have a cov. Keys may also
             be "a,b" strings. Stored with the pair in `UNCERTAIN_FIELDS` order.
         verification_samples: draws of the independent verification sample (>= 2).
+        confidence: None, or c in (0.5, 1): chance limits are backed off for the design samples'
+            noise (module docstring).
         source: where it came from, for messages ("file.toml" or "Uncertainty").
 
     Raises:
@@ -112,12 +121,17 @@ class Uncertainty:
     cov: Mapping[str, float] = dataclasses.field(default_factory=dict)
     correlation: Mapping[tuple[str, str], float] = dataclasses.field(default_factory=dict)
     verification_samples: int = 100_000
+    confidence: float | None = None
     source: str = "Uncertainty"
 
     def __post_init__(self):
         reader = _Reader(self.source)
         for key, low in (("samples", 2), ("seed", 0), ("verification_samples", 2)):
             object.__setattr__(self, key, _integer(reader, key, getattr(self, key), low))
+        if self.confidence is not None:
+            object.__setattr__(self, "confidence", reader.number(
+                _SECTION, "confidence", self.confidence, low=0.5, low_inclusive=False, high=1.0,
+                high_inclusive=False, unit="-"))
         if self.distribution not in DISTRIBUTIONS:
             reader.fail(_SECTION, "distribution", f"{self.distribution!r} is not one of {', '.join(DISTRIBUTIONS)}")
         cov = {}
@@ -155,6 +169,14 @@ class Uncertainty:
     def fields(self) -> tuple[str, ...]:
         """The fields with a cov, in `UNCERTAIN_FIELDS` order (the columns of Z)."""
         return tuple(self.cov)
+
+    def design_probability(self, probability: float) -> float:
+        """p' = p - Phi^-1(c) sqrt(p (1 - p) / n): the probability at which a chance limit P <= p is
+        enforced on the n design samples (p itself without `confidence`); <= 0 when n is too small."""
+        if self.confidence is None:
+            return float(probability)
+        z = NormalDist().inv_cdf(self.confidence)
+        return float(probability - z * math.sqrt(probability * (1.0 - probability) / self.samples))
 
     def replace(self, **changes) -> "Uncertainty":
         """A copy with some fields changed (validated again)."""

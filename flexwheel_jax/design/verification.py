@@ -1,0 +1,177 @@
+"""Verification of a robust design on fresh soil samples, against the nominal optimum.
+
+The optimiser sees the n design samples only (common random numbers, `design.robust`), so
+the statistic and the chance rows it meets are estimates on those samples. Here every
+statistic and probability is estimated again on `Uncertainty.verification_samples` fresh
+draws (`uncertainty.verification_samples`: another seed), for the robust optimum and for the
+nominal optimum (`nominal_problem`: the same problem without uncertainty, its chance limits
+imposed at the nominal soil), with 95 % confidence intervals (`statistics`):
+
+    mean                   normal approximation, mean -+ z s / sqrt(N)
+    quantile q_beta        distribution-free, from order statistics
+    CVaR_beta              asymptotic normal (Manistre & Hancock)
+    P(limit violated)      Wilson score interval of the violation count
+
+The verification uses the exact (unsmoothed) estimators. A sample the model cannot represent
+counts as a violation of every limit and takes the worst valid value of each quantity (the
+same rule as the optimisation); their count is reported. A chance limit P <= p
+
+    holds       the upper end of its interval is <= p
+    not shown   the estimate is <= p but the interval reaches above p (more samples would decide)
+    violated    the estimate is > p
+
+The per-sample outputs come from one jitted function vmapped over chunks of `CHUNK` samples
+(the last chunk padded), the same `evaluate.design_quantities` the optimiser differentiates.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any, Callable, Optional
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..quadrature import DEFAULT_NODES
+from .evaluate import ModelConfig, prepare, sample_quantities
+from .problem import CHANCE_LIMITS, CHANCE_LOWER, LIMIT_UNITS, Problem, chance_name
+from .robust import sample_values
+from .statistics import cvar_interval, mean_interval, probability_interval, quantile_interval
+from .uncertainty import VERIFICATION_SEED_OFFSET, verification_samples
+
+__all__ = ["CHUNK", "QUANTITIES", "nominal_problem", "sample_outputs", "design_statistics", "verify"]
+
+#: Samples per call of the compiled verification function.
+CHUNK = 8192
+#: Per-sample quantities reported, with the tail that is bad for each (lower for drawbar pull).
+QUANTITIES = {"drawbar_pull": "lower", "sinkage": "upper", "torque": "upper", "deformation": "upper"}
+_KERNELS: dict[Any, Callable] = {}
+
+
+def nominal_problem(problem: Problem) -> Problem:
+    """The same problem without uncertainty: mean statistic, and each upper chance limit as a plain
+    limit at the nominal soil (unless a plain one is set); a drawbar-pull chance limit has no nominal row."""
+    limits = dict(problem.limits)
+    for kind, (value, _) in problem.chance.items():
+        if kind not in CHANCE_LOWER:
+            limits.setdefault(kind, value)
+    return problem.replace(uncertainty=None, statistic="mean", chance={}, limits=limits,
+                           name=f"{problem.name}_nominal")
+
+
+def _kernel(config: ModelConfig) -> Callable:
+    if config not in _KERNELS:
+        def outputs(x, data, soils, loads):
+            q = sample_quantities(x, data, config, soils, loads)
+            values = sample_values(q)
+            finite = jnp.isfinite(q["objective"]) & jnp.all(jnp.stack([jnp.isfinite(v) for v in values.values()]), 0)
+            return dict(values, objective=q["objective"], drawbar_pull=q["drawbar_pull"], valid=q["valid"] & finite,
+                        status=q["status"])
+        _KERNELS[config] = jax.jit(outputs)
+    return _KERNELS[config]
+
+
+def sample_outputs(problem: Problem, design, soils, loads, nodes: int = DEFAULT_NODES,
+                   chunk: int = CHUNK) -> dict[str, np.ndarray]:
+    """Per-sample outputs of one design (D m, B m, lam -) on the given soil samples (numpy, shape (N,)):
+    objective, drawbar_pull (mean over the slips), sinkage, torque (largest over the slips), deformation,
+    drawbar_pull_min (smallest over the slips), valid, status."""
+    data, config = prepare(problem.replace(uncertainty=None, statistic="mean", chance={}), nodes=nodes)
+    kernel = _kernel(config)
+    x = jnp.asarray(np.asarray(design, float), data.lower.dtype)
+    soils, loads = jax.tree_util.tree_map(np.asarray, (soils, loads))
+    count = int(loads.shape[0])
+    parts = []
+    for start in range(0, count, chunk):
+        index = np.minimum(np.arange(start, start + chunk), count - 1)      # the last chunk padded
+        take = lambda a: jnp.asarray(a[index], data.lower.dtype)
+        out = jax.device_get(kernel(x, data, jax.tree_util.tree_map(take, soils), take(loads)))
+        parts.append({k: np.asarray(v)[: min(chunk, count - start)] for k, v in out.items()})
+    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+
+
+def _filled(values: np.ndarray, valid: np.ndarray, tail: str) -> np.ndarray:
+    """Invalid samples take the worst valid value (the smallest for a lower tail, the largest for an upper)."""
+    if not valid.any():
+        return np.zeros_like(values)
+    worst = np.min(values[valid]) if tail == "lower" else np.max(values[valid])
+    return np.where(valid, values, worst)
+
+
+def _interval(interval) -> dict:
+    return dict(estimate=float(interval.estimate), lower=float(interval.lower), upper=float(interval.upper))
+
+
+def _statistic(problem: Problem, values: np.ndarray, tail: str, statistic: Optional[str] = None) -> dict:
+    statistic = statistic or problem.statistic
+    if statistic == "quantile":
+        return _interval(quantile_interval(values, problem.level, tail=tail))
+    if statistic == "cvar":
+        return _interval(cvar_interval(values, problem.level, tail=tail))
+    return _interval(mean_interval(values))
+
+
+def _verdict(interval: dict, probability: float) -> str:
+    if interval["upper"] <= probability:
+        return "holds"
+    return "not shown" if interval["estimate"] <= probability else "violated"
+
+
+def limit_checks(problem: Problem, outputs: dict[str, np.ndarray]) -> dict[str, dict]:
+    """P(violation) of every soil-dependent limit (plain ones on the uncertain soil, chance ones against p)."""
+    valid = outputs["valid"]
+    n = valid.size
+    checks = {}
+    for kind in CHANCE_LIMITS:
+        entries = []
+        if kind in problem.limits:
+            entries.append((kind, problem.limits[kind], None))
+        if kind in problem.chance:
+            entries.append((chance_name(kind),) + tuple(problem.chance[kind]))
+        for name, limit, probability in entries:
+            hit = outputs[kind] < limit if kind in CHANCE_LOWER else outputs[kind] > limit
+            count = int(np.count_nonzero(hit | ~valid))
+            interval = _interval(probability_interval(count, n))
+            checks[name] = dict(limit=float(limit), unit=LIMIT_UNITS[kind], probability=probability,
+                                violations=count, violation_probability=interval,
+                                verdict=None if probability is None else _verdict(interval, probability))
+    return checks
+
+
+def design_statistics(problem: Problem, outputs: dict[str, np.ndarray]) -> dict:
+    """Mean, the problem's statistic (exact estimators) with 95 % intervals, and the limit checks of one design."""
+    valid = outputs["valid"]
+    tail = "lower" if problem.sense > 0 else "upper"
+    objective = _filled(outputs["objective"], valid, tail)
+    quantities = {}
+    for name, side in QUANTITIES.items():
+        values = _filled(outputs[name], valid, side)
+        quantities[name] = dict(mean=_statistic(problem, values, side, "mean"),
+                                statistic=_statistic(problem, values, side, "quantile" if problem.statistic == "mean"
+                                                     else problem.statistic), tail=side)
+    return dict(samples=int(valid.size), invalid=int(np.count_nonzero(~valid)),
+                objective=dict(mean=_statistic(problem, objective, tail, "mean"),
+                               statistic=_statistic(problem, objective, tail)),
+                quantities=quantities, limits=limit_checks(problem, outputs))
+
+
+def verify(problem: Problem, robust_design, nominal_design, nodes: int = DEFAULT_NODES) -> dict:
+    """Fresh-sample statistics of the robust and the nominal design (module docstring).
+
+    Returns a JSON-ready dict: `robust` and `nominal` (`design_statistics` each), the samples'
+    count and seed, the seconds the evaluation took, and (`samples`, not for JSON) the per-sample
+    drawbar pull, sinkage and validity of both designs for figures.
+    """
+    u = problem.uncertainty
+    soils, loads = verification_samples(u, problem.soil, problem.load)
+    started = time.perf_counter()
+    outputs = {label: sample_outputs(problem, design, soils, loads, nodes)
+               for label, design in (("robust", robust_design), ("nominal", nominal_design))}
+    seconds = time.perf_counter() - started
+    return dict(verification_samples=u.verification_samples, verification_seed=u.seed + VERIFICATION_SEED_OFFSET,
+                verification_seconds=seconds,
+                robust=design_statistics(problem, outputs["robust"]),
+                nominal=design_statistics(problem, outputs["nominal"]),
+                samples={label: {k: out[k] for k in ("drawbar_pull", "sinkage", "valid", "objective")}
+                         for label, out in outputs.items()})

@@ -1,0 +1,302 @@
+"""Robust design (issue 11): statistics and chance rows over soil samples, the optimum, its verification.
+
+Every optimisation and evaluation here has one shape (tests/data/robust_small.toml: the robust main
+job on 256 design samples, one design slip, 8 starts), so the robust kernel compiles once for the
+module (and the size_wheel.py run at the end loads it from the run's compilation cache). Gradients
+are checked with the optimiser's own kernel (zero iterations: one value and Jacobian per lane).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import subprocess
+import sys
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+import pytest
+from helpers import problem_file_error
+
+import flexwheel_jax as fw
+import flexwheel_jax.design as fwd
+from flexwheel_jax.design import statistics as rs
+from flexwheel_jax.design.optimizer import _Runner
+
+ROOT = Path(__file__).resolve().parents[1]
+DATA = ROOT / "tests" / "data"
+SMALL = DATA / "robust_small.toml"
+OPTIONS = fwd.Options(starts=8)
+SINKAGE = "chance[sinkage]"
+
+
+@lru_cache(maxsize=None)
+def problem() -> fwd.Problem:
+    return fwd.load_problem(SMALL)
+
+
+@lru_cache(maxsize=None)
+def solved():
+    return fwd.optimize(problem(), OPTIONS)
+
+
+@lru_cache(maxsize=None)
+def runner() -> _Runner:
+    return _Runner(problem(), OPTIONS)
+
+
+def kernel_values(z: np.ndarray, data=None):
+    """(F, J) of up to 8 scaled designs z (k, 3) through the optimiser's kernel (J = dF/dz)."""
+    r = runner()
+    lanes = np.zeros((r.lanes, 3))
+    lanes[: len(z)] = z
+    out = r.run(np.arcsin(np.sqrt(lanes)), np.zeros((r.lanes, r.m)), np.ones(r.lanes), np.ones(r.lanes, bool),
+                1.0, 0, data=data)
+    return np.asarray(out["F"])[: len(z)], np.asarray(out["J"])[: len(z)], out
+
+
+# ----------------------------------------------------------------------------- problem and schema
+
+def test_robust_problem_file_reads():
+    p = problem()
+    assert p.statistic == "quantile" and p.level == 0.1
+    assert p.chance == {"sinkage": (0.045, 0.05)}
+    assert "sinkage" not in p.limits and p.limits["wheel_mass"] == 40.0
+    assert p.limit_names[-4:] == tuple(fwd.chance_name(k) for k in fwd.CHANCE_LIMITS)
+    assert p.limit_value(SINKAGE) == 0.045 and p.limit_value("chance[torque]") is None
+    assert p.uncertainty.samples == 256 and p.uncertainty.cov["phi"] == 0.1
+    assert p.statistic_label == "q0.1(drawbar_pull)"
+    assert "P(sinkage > 0.045 m) <= 0.05" in p.describe()
+    main = fwd.load_problem(ROOT / "optimize" / "problems" / "pressurized_rover_robust.toml")
+    assert main.uncertainty.samples == 2048 and main.uncertainty.confidence == 0.95
+    assert main.uncertainty.design_probability(0.05) == pytest.approx(0.05 - 1.6448536 * (0.05 * 0.95 / 2048) ** 0.5)
+
+
+BASE = SMALL.read_text()
+LIMITS = 'sinkage = { value = 0.045, probability = 0.05 }'
+BAD = {
+    "probability 1.5": (BASE.replace(LIMITS, 'sinkage = { value = 0.045, probability = 1.5 }'),
+                        "[limits] sinkage.probability: 1.5 is outside (0, 1)"),
+    "negative value": (BASE.replace(LIMITS, 'sinkage = { value = -1, probability = 0.05 }'),
+                       "[limits] sinkage.value: -1 is outside (0, inf)"),
+    "no probability": (BASE.replace(LIMITS, 'sinkage = { value = 0.045 }'), "[limits] sinkage.probability: missing"),
+    "unknown chance key": (BASE.replace(LIMITS, 'sinkage = { value = 0.045, probability = 0.05, tail = 1 }'),
+                           "[limits] sinkage.tail"),
+    "chance wheel mass": (BASE.replace("wheel_mass = 40.0", "wheel_mass = { value = 40.0, probability = 0.1 }"),
+                          "[limits] wheel_mass: takes a plain number"),
+    "drawbar pull as a number": (BASE.replace(LIMITS, LIMITS + "\ndrawbar_pull_min = 0.0"),
+                                 "[limits] drawbar_pull_min: expected a chance limit"),
+    "unknown cov field": (BASE.replace("density = 0.1 }", "density = 0.1, porosity = 0.2 }"),
+                          "[uncertainty] cov.porosity: unknown field"),
+    "negative cov": (BASE.replace("kc = 0.1,", "kc = -0.1,"), "[uncertainty] cov.kc: -0.1 is outside [0, inf)"),
+    "not positive definite": (BASE.replace('distribution = "lognormal"', 'distribution = "lognormal"\n'
+                                           'correlation = { "n,kc" = 0.9, "n,kphi" = 0.9, "kc,kphi" = -0.9 }'),
+                              "[uncertainty] correlation: the correlation matrix is not positive definite"),
+    "bad statistic": (BASE.replace('statistic = "quantile"', 'statistic = "median"'),
+                      "[objective] statistic: 'median' is not one of mean, quantile, cvar"),
+    "level out of range": (BASE.replace("level = 0.1 ", "level = 1.0 "), "[objective] level: 1 is outside (0, 1)"),
+    "confidence out of range": (BASE.replace("seed = 0", "seed = 0\nconfidence = 0.3"),
+                                "[uncertainty] confidence: 0.3 is outside (0.5, 1)"),
+    "chance without uncertainty": (BASE[:BASE.index("[uncertainty]")].replace('statistic = "quantile"', ""),
+                                   "[limits] sinkage: a chance limit { value = ..., probability = ... } needs an "
+                                   "[uncertainty] section"),
+    "statistic without uncertainty": (BASE[:BASE.index("[uncertainty]")].replace(LIMITS, "sinkage = 0.045"),
+                                      "[objective] statistic: 'quantile' needs an [uncertainty] section"),
+    "uncertainty with a vehicle": ((ROOT / "optimize" / "problems" / "pressurized_rover_mission.toml").read_text()
+                                   + BASE[BASE.index("[uncertainty]"):],
+                                   "[uncertainty] with [vehicle]: robust mission problems are not supported yet"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD))
+def test_bad_input_names_file_section_and_key(tmp_path, case):
+    text, words = BAD[case]
+    path, message = problem_file_error(tmp_path, case, text)
+    assert path in message
+    assert words in message, message
+
+
+def test_python_api_errors():
+    p = problem()
+    with pytest.raises(fwd.ProblemError, match=r"chance limit sinkage probability = 1.5 is outside \(0, 1\)"):
+        p.replace(chance={"sinkage": (0.045, 1.5)})
+    with pytest.raises(fwd.ProblemError, match="unknown chance limit 'wheel_mass'"):
+        p.replace(chance={"wheel_mass": (30.0, 0.1)})
+    with pytest.raises(fwd.ProblemError, match="needs soil uncertainty"):
+        p.replace(uncertainty=None)
+    with pytest.raises(fwd.ProblemError, match="statistic = 'mode'"):
+        p.replace(statistic="mode")
+    with pytest.raises(fwd.ProblemError, match="leaves nothing to enforce"):
+        p.replace(uncertainty=p.uncertainty.replace(samples=16, confidence=0.99), chance={"sinkage": (0.045, 0.01)})
+    nominal = fwd.nominal_problem(p)
+    assert nominal.uncertainty is None and nominal.chance == {} and nominal.limits["sinkage"] == 0.045
+
+
+# ----------------------------------------------------------------------------- derivatives
+
+def central_differences(z: np.ndarray, data, step: float = 1e-6) -> np.ndarray:
+    """dF/dz by central differences of the kernel's values (z in the interior)."""
+    points = [z]
+    for i in range(3):
+        for sign in (1.0, -1.0):
+            points.append(z + sign * step * np.eye(3)[i])
+    F, _, _ = kernel_values(np.array(points), data)
+    return np.stack([(F[1 + 2 * i] - F[2 + 2 * i]) / (2 * step) for i in range(3)], axis=1)
+
+
+@pytest.mark.parametrize("statistic", fwd.STATISTICS)
+def test_statistic_and_chance_gradients_match_central_differences(statistic):
+    """The Jacobian the optimiser uses (forward mode through the samples, the smoothed quantile's implicit
+    derivative, the CVaR's Danskin gradient) against central differences on the same fixed samples."""
+    r = runner()
+    samples = dataclasses.replace(r.data.samples, statistic_weights=np.asarray(
+        [float(s == statistic) for s in fwd.STATISTICS]))
+    data = r.data.replace(samples=samples)
+    z = np.array([0.3, 0.62, 0.8])
+    F, J, out = kernel_values(z[None], data)
+    assert bool(out["valid"][0])
+    fd = central_differences(z, data)
+    names = problem().limit_names
+    rows = {"objective": 0, SINKAGE: 1 + list(r.rows).index(names.index(SINKAGE))}
+    for label, row in rows.items():
+        np.testing.assert_allclose(J[0, row], fd[row], rtol=2e-5, atol=1e-7 * np.abs(fd[row]).max(), err_msg=label)
+    assert np.all(np.isfinite(J))
+
+
+# ----------------------------------------------------------------------------- optimum
+
+def test_chance_constrained_optimum_matches_dense_grid():
+    result = solved()
+    p = problem()
+    assert result.status == "optimal", result.message
+    assert set(result.active_limits) == {"wheel_mass", SINKAGE}
+    # The design samples' own numbers: the smoothed quantile sits on the limit, the exact fraction below p.
+    chance = result.robust["design_samples"]["chance"][SINKAGE]
+    assert chance["smoothed_quantile"] == pytest.approx(0.045, rel=1e-6)
+    assert chance["exceedance_fraction"] <= 0.05
+    # A dense grid around the optimum (lam at and just below its upper bound), on the same samples.
+    x = result.design
+    axes = [np.linspace(x[0] - 0.06, x[0] + 0.06, 41), np.linspace(x[1] - 0.03, x[1] + 0.03, 41), [0.88, 0.9]]
+    designs = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    ev = fwd.evaluate_designs(p, designs, OPTIONS)
+    feasible = ev["feasible"]
+    assert feasible.sum() > 50
+    best = float(np.max(ev["objective"][feasible]))
+    assert abs(result.objective - best) <= 5e-3 * abs(best)
+    assert result.objective >= best - 1e-9 * abs(best)     # no feasible grid point beats the optimum
+    k = int(np.argmax(np.where(feasible, ev["objective"], -np.inf)))
+    assert ev["chance_probability"][k, 0] <= 0.05          # the grid's best holds the probability too
+    assert ev["sample_objective_quantile"][k] == pytest.approx(ev["objective"][k], rel=1e-12)
+
+
+def test_result_report_and_json():
+    result = solved()
+    data = json.loads(result.to_json())
+    robust = data["robust"]
+    assert robust["statistic"] == "quantile" and robust["design_samples"]["samples"] == 256
+    for design in ("robust", "nominal"):
+        stats = robust[design]
+        assert stats["samples"] == 4096
+        assert set(stats["limits"]) == {SINKAGE, "torque", "deformation"}
+        interval = stats["limits"][SINKAGE]["violation_probability"]
+        assert interval["lower"] <= interval["estimate"] <= interval["upper"]
+        assert stats["objective"]["statistic"]["lower"] <= stats["objective"]["statistic"]["upper"]
+    assert robust["nominal"]["limits"][SINKAGE]["verdict"] == "violated"       # the nominal optimum sinks
+    assert robust["nominal"]["limits"][SINKAGE]["violation_probability"]["estimate"] > 0.1
+    assert data["problem"]["chance"] == {"sinkage": {"value": 0.045, "probability": 0.05}}
+    assert "robust_samples" not in data
+    table = result.table()
+    for words in ("q0.1(drawbar_pull) *", "chance[sinkage]", "P(sinkage > 0.045 m) <= 0.05", "nominal design",
+                  "verified on 4096 fresh samples", "of q0.1(drawbar_pull)"):
+        assert words in table, words
+
+
+def test_infeasible_chance_limit_report():
+    p = problem().replace(chance={"sinkage": (0.02, 0.01)})
+    result = fwd.optimize(p, OPTIONS.replace(verify=False))
+    assert result.status == "infeasible" and not result.feasible
+    assert [SINKAGE] in [c["limits"] for c in result.conflicts]
+    assert "P(sinkage > 0.02 m) <= 0.01" in result.message
+    assert "the smallest 0.99 quantile of sinkage within the bounds is" in result.message
+    assert SINKAGE in result.violated_limits
+    assert json.loads(result.to_json())["robust"]["design_samples"]["chance"][SINKAGE]["limit"] == 0.02
+
+
+def test_plain_and_chance_limits_mixed(tmp_path):
+    text = BASE.replace(LIMITS, "sinkage = 0.05\ntorque = { value = 1400.0, probability = 0.05 }\n"
+                                "drawbar_pull_min = { value = 900.0, probability = 0.1 }").replace("torque = 1500.0", "")
+    path = tmp_path / "mixed.toml"
+    path.write_text(text)
+    p = fwd.load_problem(path)
+    assert p.limits == {"wheel_mass": 40.0, "sinkage": 0.05, "deformation": 0.02}
+    assert p.chance == {"torque": (1400.0, 0.05), "drawbar_pull_min": (900.0, 0.1)}
+    design = np.array([1.0, 0.35, 0.8])
+    ev = fwd.evaluate_designs(p, design[None], OPTIONS)
+    wheel = p.wheel.replace(diameter=1.0, width=0.35, lam=0.8)
+    nominal = fw.traction(wheel, p.soil, p.load, 0.2, model=p.model)
+    assert ev["sinkage"][0] == pytest.approx(float(nominal.sinkage), rel=1e-10)     # a plain limit: nominal soil
+    soils, loads = fwd.draw_samples(p.uncertainty, p.soil, p.load)
+    tr = fw.traction(wheel, soils, loads, 0.2, model=p.model, check=False)
+    assert np.all(np.asarray(tr.status) == 0)
+    assert ev["chance_probability"][0, 1] == pytest.approx(np.mean(np.asarray(tr.torque) > 1400.0), abs=1e-12)
+    assert ev["chance_probability"][0, 3] == pytest.approx(np.mean(np.asarray(tr.drawbar_pull) < 900.0), abs=1e-12)
+    g = ev["violation"][0]
+    assert np.isfinite(g)
+    result = fwd.optimize(p, OPTIONS.replace(verify=False))
+    assert result.feasible, result.message
+    assert {"sinkage", "chance[torque]", "chance[drawbar_pull_min]"} <= set(result.limits)
+    assert result.limits["chance[drawbar_pull_min]"]["lower"] is True
+    assert result.sinkage <= 0.05 * (1 + 1e-6)
+
+
+# ----------------------------------------------------------------------------- verification
+
+def test_verification_matches_a_plain_monte_carlo_loop():
+    """The verification's counts and statistics against fw.traction on the same fresh samples, in batches."""
+    result = solved()
+    p = problem()
+    soils, loads = fwd.verification_samples(p.uncertainty, p.soil, p.load)
+    for label, design in (("robust", result.design), ("nominal", result.robust["nominal_design"]["design"])):
+        wheel = p.wheel.replace(diameter=design[0], width=design[1], lam=design[2])
+        dp, sinkage, torque, valid = [], [], [], []
+        for start in range(0, loads.shape[0], 1000):
+            part = fw.Soil(**{f.name: np.asarray(getattr(soils, f.name))[start:start + 1000]
+                              for f in dataclasses.fields(fw.Soil)})
+            tr = fw.traction(wheel, part, np.asarray(loads)[start:start + 1000], 0.2, model=p.model, check=False)
+            dp.append(np.asarray(tr.drawbar_pull))
+            sinkage.append(np.asarray(tr.sinkage))
+            torque.append(np.asarray(tr.torque))
+            valid.append(np.asarray(tr.status) == 0)
+        dp, sinkage, torque, valid = map(np.concatenate, (dp, sinkage, torque, valid))
+        stats = result.robust[label]
+        n = loads.shape[0]
+        for name, hit in ((SINKAGE, sinkage > 0.045), ("torque", torque > 1500.0)):
+            count = int(np.count_nonzero(hit | ~valid))
+            assert stats["limits"][name]["violations"] == count, (label, name)
+            interval = rs.probability_interval(count, n)
+            assert stats["limits"][name]["violation_probability"]["upper"] == pytest.approx(interval.upper, rel=1e-12)
+        assert stats["invalid"] == int(np.count_nonzero(~valid))
+        filled = np.where(valid, dp, dp[valid].min())
+        assert stats["objective"]["mean"]["estimate"] == pytest.approx(filled.mean(), rel=1e-10)
+        assert stats["objective"]["statistic"]["estimate"] == pytest.approx(
+            np.quantile(filled, 0.1, method="averaged_inverted_cdf"), rel=1e-10)
+    robust_check = result.robust["robust"]["limits"][SINKAGE]
+    assert robust_check["verdict"] in ("holds", "not shown", "violated")
+    assert result.robust_samples["robust"]["sinkage"].shape == (4096,)
+
+
+def test_size_wheel_script_robust(tmp_path):
+    """The script on the robust problem: table, JSON with the comparison, and the distributions figure."""
+    solved()       # compiles the kernels first: the script loads them from the run's compilation cache
+    env = dict(os.environ, MPLBACKEND="Agg", PYTHONPATH=str(ROOT))
+    cmd = [sys.executable, str(ROOT / "optimize" / "size_wheel.py"), str(SMALL), "--grid", "5", "--quiet",
+           "--json", str(tmp_path / "r.json"), "--plot", str(tmp_path / "r.png")]
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=ROOT, timeout=900)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "verified on 4096 fresh samples" in proc.stdout
+    data = json.loads((tmp_path / "r.json").read_text())
+    assert data["robust"]["robust"]["limits"][SINKAGE]["violations"] == solved().robust["robust"]["limits"][
+        SINKAGE]["violations"]
+    assert (tmp_path / "r_robust.png").stat().st_size > 10_000
