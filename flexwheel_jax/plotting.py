@@ -303,7 +303,7 @@ def pareto_figure(front, path, reference=None, label: str = "epsilon-constraint 
     """
     a, b = front.objectives
     values = front.values()
-    unit_a, unit_b = _front_units(front)
+    unit_a, unit_b = front.units
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.6), constrained_layout=True)
     ax = axes[0]
     ax.plot(values[:, 1], values[:, 0], "o-", color="tab:blue", label=label, ms=5)
@@ -339,11 +339,6 @@ def pareto_figure(front, path, reference=None, label: str = "epsilon-constraint 
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=130)
     plt.close(fig)
-
-
-def _front_units(front) -> tuple[str, str]:
-    units = {"mission_energy": "Wh/km", "total_wheel_mass": "kg", "gradeability": "deg"}
-    return units[front.objectives[0]], units[front.objectives[1]]
 
 
 def robust_figure(result, path, bins: int = 120) -> None:

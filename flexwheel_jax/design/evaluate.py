@@ -144,7 +144,7 @@ def problem_rows(problem: Problem) -> np.ndarray:
     """Index into `problem.limit_names` of each constraint row (single-point or mission order)."""
     if problem.mission is None:
         return limit_rows(len(problem.slips), problem.uncertainty is not None)
-    return np.array(mission_rows(len(problem.mission.conditions), len(problem.limit_kinds)))
+    return np.array(mission_rows(len(problem.mission.conditions)))
 
 
 def design_quantities(x: Float[Array, "3"], data: DesignData, config: ModelConfig) -> dict[str, Array]:
@@ -235,7 +235,7 @@ def scaled_functions(z: Float[Array, "3"], data: DesignData, config: ModelConfig
         q = mission_design_quantities(x, data, config)
         objective = jnp.dot(data.objective_weights, q.pop("objectives"))
         raw = q.pop("rows")
-        rows = np.array(mission_rows(data.mission.slopes.shape[0], len(LIMITS) + 2))
+        rows = np.array(mission_rows(data.mission.slopes.shape[0]))
     q["objective"] = objective
     f = -data.objective_sense * objective / data.objective_scale
     g = jnp.where(data.limit_mask[rows] > 0, raw, -1.0)

@@ -166,14 +166,16 @@ def mission_data(mission: Mission, arr) -> MissionData:
                        gradeability_slip=arr(mission.gradeability_slip))
 
 
-def mission_rows(n_conditions: int, n_base_limits: int) -> list[int]:
-    """Index into the problem's limit names of each constraint row (module docstring order).
+#: Positions in a mission's limit vector (`Problem.limit_names`): wheel_mass, sinkage, deformation,
+#: torque (0-3, the single-point `LIMITS`), gradeability, mission_energy, then slip_limit[c] per condition.
+GRADEABILITY_LIMIT, ENERGY_LIMIT, FIRST_SLIP_LIMIT = 4, 5, 6
 
-    Limit names: wheel_mass, sinkage, deformation, torque, gradeability, mission_energy,
-    slip_limit[c] for each condition (`n_base_limits` = 6 names before the slip limits).
-    """
+
+def mission_rows(n_conditions: int) -> list[int]:
+    """Index into the problem's limit names of each constraint row (module docstring order)."""
     c = n_conditions
-    return [0] + [1] * c + [2] * c + [3] * c + [4, 5] + [n_base_limits + k for k in range(c)]
+    return ([0] + [1] * c + [2] * c + [3] * c + [GRADEABILITY_LIMIT, ENERGY_LIMIT]
+            + [FIRST_SLIP_LIMIT + k for k in range(c)])
 
 
 def mission_quantities(wheel, soil, mission: MissionData, limit_values, mass, model, nodes) -> dict[str, Array]:
@@ -199,8 +201,8 @@ def mission_quantities(wheel, soil, mission: MissionData, limit_values, mass, mo
         lambda root: solve_vehicle_root(wheel, soil, vehicle, root, model, nodes))(roots)
 
     # One vmapped traction: at the roots, at each slip limit on its slope, at i_g on the slope limit.
-    slip_limits = limit_values[6:6 + count]
-    slope_limit = limit_values[4]
+    slip_limits = limit_values[FIRST_SLIP_LIMIT:FIRST_SLIP_LIMIT + count]
+    slope_limit = limit_values[GRADEABILITY_LIMIT]
     check_loads = wheel_load(vehicle, soil, jnp.append(mission.slopes, slope_limit))
     check_slips = jnp.append(slip_limits, mission.gradeability_slip)
     tr = jax.vmap(lambda load, slip: traction_point(wheel, soil, load, slip, model, nodes))(
@@ -221,7 +223,7 @@ def mission_quantities(wheel, soil, mission: MissionData, limit_values, mass, mo
     rows = jnp.concatenate([
         ratio(mass, limit_values[0])[None], ratio(point.sinkage, limit_values[1]),
         ratio(point.deformation, limit_values[2]), ratio(point.torque, limit_values[3]),
-        grade_row[None], ratio(energy, limit_values[5])[None], slip_rows])
+        grade_row[None], ratio(energy, limit_values[ENERGY_LIMIT])[None], slip_rows])
     flags = jnp.bitwise_or.reduce(point_status) | grade_status | jnp.bitwise_or.reduce(checks.status)
     valid = (flags & ~VEHICLE_FLAGS) == 0
     return dict(

@@ -399,10 +399,7 @@ def evaluate_designs(problem: Problem, designs, options: Optional[Options] = Non
     designs = np.asarray(designs, dtype=float)
     shape = designs.shape[:-1]
     flat = designs.reshape(-1, 3)
-    lower, upper = np.asarray(problem.lower), np.asarray(problem.upper)
-    span = np.where(upper > lower, upper - lower, 1.0)
-    z = np.clip((flat - lower) / span, 0.0, 1.0) * (upper > lower)
-    v_all = np.arcsin(np.sqrt(z))
+    v_all = np.arcsin(np.sqrt(scaled_design(problem, flat)))
     lanes, count = runner.lanes, flat.shape[0]
     zeros, ones, every = np.zeros((lanes, runner.m)), np.ones(lanes), np.ones(lanes, bool)
     F_parts, q_parts = [], []
@@ -458,10 +455,7 @@ def evaluate_values(problem: Problem, designs, options: Optional[Options] = None
             finite = jnp.all(jnp.isfinite(F))
             return jnp.where(jnp.isfinite(F), F, 0.0), dict(q, valid=q["valid"] & finite)
         _VALUE_KERNELS[config] = jax.jit(jax.vmap(one, in_axes=(0, None)))
-    designs = np.asarray(designs, float).reshape(-1, 3)
-    lower, upper = np.asarray(problem.lower), np.asarray(problem.upper)
-    span = np.where(upper > lower, upper - lower, 1.0)
-    z = np.clip((designs - lower) / span, 0.0, 1.0) * (upper > lower)
+    z = scaled_design(problem, np.asarray(designs, float).reshape(-1, 3))
     F, q = jax.device_get(_VALUE_KERNELS[config](jnp.asarray(z, data.lower.dtype), data))
     F = np.asarray(F)
     q = {k: np.asarray(v) for k, v in q.items()}
@@ -627,6 +621,14 @@ def problem_design(problem: Problem, z) -> np.ndarray:
     """Physical design x = lower + (upper - lower) z (m, m, -)."""
     lower, upper = np.asarray(problem.lower), np.asarray(problem.upper)
     return lower + (upper - lower) * np.asarray(z)
+
+
+def scaled_design(problem: Problem, x) -> np.ndarray:
+    """The inverse of `problem_design`: z in [0, 1]^3 of designs x (..., 3), clipped to the bounds;
+    fixed variables get z = 0."""
+    lower, upper = np.asarray(problem.lower), np.asarray(problem.upper)
+    span = np.where(upper > lower, upper - lower, 1.0)
+    return np.clip((np.asarray(x) - lower) / span, 0.0, 1.0) * (upper > lower)
 
 
 def kkt_residuals(v, F, J, mu, data) -> dict[str, np.ndarray]:

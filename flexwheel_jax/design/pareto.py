@@ -35,7 +35,7 @@ from typing import Callable, Optional, Union
 import numpy as np
 
 from .mission import OBJECTIVE_SENSE
-from .optimizer import Options, _optimize, _padded, _Progress, _Runner, optimize, problem_design
+from .optimizer import Options, _optimize, _Progress, _Runner, optimize, scaled_design
 from .problem import DISPLAY_UNITS, OBJECTIVE_UNITS, Problem, ProblemError
 from .report import DesignResult, _plain
 
@@ -108,6 +108,11 @@ class ParetoFront:
     wall_time: float
     problem: Problem
 
+    @property
+    def units(self) -> tuple[str, str]:
+        """Display units of (A, B): Wh/km, kg or deg."""
+        return _unit(self.objectives[0]), _unit(self.objectives[1])
+
     def values(self) -> np.ndarray:
         """(n, 2) array of (A, B) in display units."""
         return np.array([[p[self.objectives[0]], p[self.objectives[1]]] for p in self.points])
@@ -118,7 +123,7 @@ class ParetoFront:
 
     def to_dict(self) -> dict:
         a, b = self.objectives
-        return _plain(dict(objectives=list(self.objectives), units=[_unit(a), _unit(b)],
+        return _plain(dict(objectives=list(self.objectives), units=list(self.units),
                            senses=list(self.senses), points=self.points, evaluations=self.evaluations,
                            wall_time=self.wall_time, problem=self.problem.name))
 
@@ -153,14 +158,12 @@ class ParetoFront:
 
 def _point(result: DesignResult, objectives, epsilon, epsilon_limit, factor) -> dict:
     a, b = objectives
-    values = {"mission_energy": result.mission_energy, "total_wheel_mass": result.total_wheel_mass,
-              "gradeability": result.gradeability}
     trade = None
     if epsilon is not None and epsilon_limit in result.multipliers:
         # dA*/d eps (SI) = multiplier of the limit (A's SI units per limit unit) x d limit / d eps.
         slope_si = result.multipliers[epsilon_limit] * factor
         trade = _display(a, slope_si) / _display(b, 1.0)
-    return dict(**{a: values[a], b: values[b]}, diameter=result.diameter, width=result.width, lam=result.lam,
+    return dict(**{a: getattr(result, a), b: getattr(result, b)}, diameter=result.diameter, width=result.width, lam=result.lam,
                 trade_off=trade, active_limits=list(result.active_limits), active_bounds=list(result.active_bounds),
                 epsilon=epsilon,
                 converged=bool(result.converged), feasible=bool(result.feasible))
@@ -186,19 +189,11 @@ def _lanes_solve(problem, options, epsilons, z_starts, limit_name, factor, user,
     return results, runner.evaluations
 
 
-def _scaled(problem: Problem, design) -> np.ndarray:
-    lower, upper = np.asarray(problem.lower), np.asarray(problem.upper)
-    span = np.where(upper > lower, upper - lower, 1.0)
-    return np.clip((np.asarray(design) - lower) / span, 0.0, 1.0) * (upper > lower)
-
-
 def _regular(chain, a: str, b: str) -> bool:
     """Every point optimal and A strictly monotone against B along the chain (no lane left behind)."""
     if not all(r.feasible and r.converged for r in chain):
         return False
-    value = lambda r, name: {"mission_energy": r.mission_energy, "total_wheel_mass": r.total_wheel_mass,
-                             "gradeability": r.gradeability}[name]
-    steps = np.diff([value(r, a) for r in chain])
+    steps = np.diff([getattr(r, a) for r in chain])
     return bool(np.all(steps > 0) or np.all(steps < 0))
 
 
@@ -243,9 +238,7 @@ def pareto_front(problem: Problem, options: Optional[Options] = None, points: Op
                                f"({name}): {result.message}")
         extremes[name] = result
     at_a, at_b = extremes[a], extremes[b]          # at_a optimises A, at_b optimises B
-    b_value = lambda r: {"mission_energy": r.mission_energy, "total_wheel_mass": r.total_wheel_mass,
-                         "gradeability": r.gradeability}[b]
-    b_best, b_worst = b_value(at_b), b_value(at_a)
+    b_best, b_worst = getattr(at_b, b), getattr(at_a, b)
     to_si = 1.0 / DISPLAY_UNITS.get(b, (None, 1.0))[1]
     epsilons = np.linspace(b_best, b_worst, points)[1:-1] * to_si      # SI
     limit_name, factor = _epsilon_limit(problem, b)
@@ -253,7 +246,7 @@ def pareto_front(problem: Problem, options: Optional[Options] = None, points: Op
     eps_problem = problem.replace(objective=a, limits=dict(problem.limits, **{
         limit_name: problem.limits.get(limit_name, float(epsilons[0] * factor))}))
     fractions = np.linspace(0.0, 1.0, points)[1:-1, None]
-    starts = (1 - fractions) * _scaled(problem, at_b.design) + fractions * _scaled(problem, at_a.design)
+    starts = (1 - fractions) * scaled_design(problem, at_b.design) + fractions * scaled_design(problem, at_a.design)
     bar = _Progress(progress)
     try:
         lanes, count = _lanes_solve(eps_problem, options, epsilons, starts, limit_name, factor, user_limit, bar)
@@ -264,7 +257,7 @@ def pareto_front(problem: Problem, options: Optional[Options] = None, points: Op
             if _regular(chain, a, b):
                 break                               # every lane optimal and the front monotone: done
             neighbours = [chain[k + 1 - shift] for k in range(len(lanes))]
-            starts = np.array([_scaled(problem, r.design) for r in neighbours])
+            starts = np.array([scaled_design(problem, r.design) for r in neighbours])
             again, count = _lanes_solve(eps_problem, options, epsilons, starts, limit_name, factor, user_limit, bar)
             evaluations += count
             lanes = [r2 if _better(r2, r1, sense_a) else r1 for r1, r2 in zip(lanes, again)]

@@ -254,7 +254,7 @@ class DesignResult:
             lines.append("")
             for conflict in self.conflicts:
                 lines.append("  cannot be met together: " + " and ".join(
-                    _limit_words(name, self.problem) for name in conflict["limits"]))
+                    limit_words(self.problem, name) for name in conflict["limits"]))
         if self.robust:
             lines.append("")
             lines += robust_lines(self.robust, p)
@@ -296,7 +296,7 @@ class DesignResult:
         return self.table()
 
 
-def _limit_words(name: str, problem: Optional[Problem]) -> str:
+def limit_words(problem: Optional[Problem], name: str) -> str:
     """A limit in words, "sinkage <= 0.045 m", "gradeability >= 20 deg", "slip_limit[wall] <= 0.5"."""
     if problem is None or problem.limit_value(name) is None:
         return name
@@ -308,11 +308,6 @@ def _limit_words(name: str, problem: Optional[Problem]) -> str:
         return f"operating slip in {name[len(kind) + 1:-1]} <= {problem.limit_value(name):g}"
     sign = ">=" if name in LOWER_LIMITS else "<="
     return f"{name} {sign} {problem.limit_value(name) * factor:g} {unit}"
-
-
-def limit_words(problem: Optional[Problem], name: str) -> str:
-    """A limit in words (see `_limit_words`)."""
-    return _limit_words(name, problem)
 
 
 def _plain(value):
@@ -351,14 +346,12 @@ def display_objective(problem: Problem, value: float) -> tuple[float, str]:
 
 
 def limit_quantity(problem: Problem, name: str, limit: float, excess: float) -> float:
-    """The limited quantity from its row's excess: L (1 + g) for upper ratio rows, L (1 - g) for a lower
-    one; for the smooth rows (gradeability, slip limits) the limit itself, shifted by the row's value.
+    """The limited quantity from its row's excess g: L (1 + g) for the ratio rows g = c/L - 1; the limit
+    itself for the smooth rows (gradeability, slip limits: g is not a ratio of the quantity there).
     Chance rows: the smoothed quantile, L (1 + g) (upper), L - g W for drawbar pull (W the nominal load)."""
     if name == chance_name("drawbar_pull_min"):
         return limit - excess * problem.load
-    if name in LOWER_LIMITS:
-        return limit * (1.0 - excess) if name != "gradeability" else limit
-    if name.startswith("slip_limit["):
+    if name in LOWER_LIMITS or name.startswith("slip_limit["):
         return limit
     return limit * (1.0 + excess)
 
