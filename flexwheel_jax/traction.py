@@ -308,16 +308,31 @@ def traction_from_static(static: StaticState, wheel: Wheel, soil: Soil, load, sl
     )
 
 
-def traction_point(wheel: Wheel, soil: Soil, load, slip, model: Model | None = None,
-                   nodes: int = DEFAULT_NODES) -> Traction:
-    """Scalar traction with canonicalisation and the input-range flag (traceable, no raising)."""
+def _traction_point(wheel: Wheel, soil: Soil, load, slip, model: Model | None = None,
+                    nodes: int = DEFAULT_NODES) -> Traction:
+    """Scalar traction with canonicalisation and the input-range flag (traceable, no raising).
+
+    Staged as its own `jax.jit` (`traction_point`, `nodes` static; the model's options are
+    static through its pytree structure), so a kernel that
+    calls it several times (a root's bracket scan, its iterations and its linearisation, the
+    final evaluation) traces the model once: JAX reuses the staged jaxpr for every call with the
+    same shapes, and XLA inlines it. Results are those of the unstaged function.
+    """
     wheel, soil, load, slip, model, ok = canonicalize(wheel, soil, load, slip, as_model(model))
     static = solve_static(wheel, soil, load, model, nodes)
     result = traction_from_static(static, wheel, soil, load, slip, model, nodes)
     return dataclasses.replace(result, status=result.status | jnp.where(ok, 0, st.INVALID_INPUT).astype(jnp.int32))
 
 
-_traction_jit = jax.jit(traction_point, static_argnums=5)
+traction_point = jax.jit(_traction_point, static_argnums=5)
+traction_point.__doc__ = """Scalar traction of one wheel at one load and slip (traceable, never raising; vmap it).
+
+Args: wheel (`Wheel`), soil (`Soil`), load W (N), slip i (-), model (`Model`, default `Model()`;
+its coefficients may be traced), nodes (quadrature setting, static). Returns the `Traction` with the input-range flag
+(INVALID_INPUT) added to its status. Inputs are canonicalised (one float dtype) but not checked:
+`traction` is the checking, raising entry point. Staged with `jax.jit` so repeated calls inside
+one kernel trace the model once."""
+_traction_jit = traction_point
 
 
 def traction(wheel: Wheel, soil: Soil, load: ArrayLike, slip: ArrayLike, *,

@@ -26,15 +26,16 @@ def tables(stdout: str) -> list[list[str]]:
 
 
 def test_every_slip_invalid_prints_reasons_and_exits_1(capsys):
-    code = cli.main(["predict", "--load", "1e7", "--slip", "0", "0.3"])
+    # three slips, as in the next test: the same compiled kernels serve both
+    code = cli.main(["predict", "--load", "1e7", "--slip", "0", "0.3", "0.6"])
     out, err = capsys.readouterr()
     assert code == 1
     assert "Traceback" not in err and "no valid slip" in err
     found = tables(out)
     assert found
     for title, header, *rows in found:
-        assert header.split()[0] == "slip" and len(rows) == 2
-        for row, slip in zip(rows, ("0.00", "0.30")):
+        assert header.split()[0] == "slip" and len(rows) == 3
+        for row, slip in zip(rows, ("0.00", "0.30", "0.60")):
             assert row.startswith(f"{slip}  invalid: ")
             assert any(message in row for message in MESSAGES.values())
     assert MESSAGES[NO_STATIC_EQUILIBRIUM] in out  # in words

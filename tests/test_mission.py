@@ -129,8 +129,9 @@ def test_mission_quantities_match_the_vehicle_functions(problem, optimum):
     wheel = problem.wheel.replace(diameter=optimum.diameter, width=optimum.width, lam=optimum.lam)
     vehicle = problem.mission.vehicle
     energies = []
+    operating_point = jax.jit(lambda c: fw.operating_point(wheel, problem.soil, vehicle, c, problem.model))
     for condition, row in zip(problem.mission.conditions, optimum.conditions):
-        point = fw.operating_point(wheel, problem.soil, vehicle, fw.Condition(slope=condition.slope), problem.model)
+        point = operating_point(fw.Condition(slope=jnp.asarray(condition.slope)))
         assert int(point.status) == row["flags"]
         assert float(point.slip) == pytest.approx(row["operating_slip"], rel=1e-10, abs=1e-13)
         assert float(point.traction.torque) == pytest.approx(row["torque"], rel=1e-10)
@@ -140,7 +141,7 @@ def test_mission_quantities_match_the_vehicle_functions(problem, optimum):
         assert row["energy"] == pytest.approx(energy, rel=1e-12)
         energies.append(row["energy"])
     assert optimum.mission_energy == pytest.approx(0.8 * energies[0] + 0.2 * energies[1], rel=1e-12)
-    grade = fw.gradeability(wheel, problem.soil, vehicle, problem.model, slip=0.4)
+    grade = jax.jit(lambda: fw.gradeability(wheel, problem.soil, vehicle, problem.model, slip=0.4))()
     assert math.degrees(float(grade.slope)) == pytest.approx(optimum.gradeability, rel=1e-10)
     assert optimum.total_wheel_mass == pytest.approx(6 * optimum.wheel_mass, rel=1e-14)
 

@@ -84,24 +84,26 @@ def test_gradeability_matches_an_independent_root_search(name):
 
 
 def test_derivatives_of_the_roots_match_finite_differences():
+    # One compiled forward and one compiled Jacobian for every (output, input) pair: operating
+    # slip and energy at 15 deg and gradeability, against width, diameter, lambda and rover mass.
     condition = fv.Condition(slope=math.radians(15.0))
-    op = compiled("operating", "flexible")
-    grade = compiled("grade", "flexible")
-    for field in ("width", "diameter", "lam"):
-        x0 = float(getattr(WHEEL, field))
-        along = lambda v, f=field: WHEEL.replace(**{f: v})
-        d_slip = jax.grad(lambda v: op(along(v), SOIL, ROVER, condition).slip)(x0)
-        d_energy = jax.grad(lambda v: op(along(v), SOIL, ROVER, condition).energy)(x0)
-        d_grade = jax.grad(lambda v: grade(along(v), SOIL, ROVER).slope)(x0)
-        assert float(d_slip) == pytest.approx(
-            central_difference(lambda v: op(along(v), SOIL, ROVER, condition).slip, x0, 1e-4), rel=1e-6)
-        assert float(d_energy) == pytest.approx(
-            central_difference(lambda v: op(along(v), SOIL, ROVER, condition).energy, x0, 1e-4), rel=1e-6)
-        assert float(d_grade) == pytest.approx(
-            central_difference(lambda v: grade(along(v), SOIL, ROVER).slope, x0, 1e-4), rel=1e-6)
-    d_mass = jax.grad(lambda m: op(WHEEL, SOIL, ROVER.replace(mass=m), condition).slip)(10000.0)
-    assert float(d_mass) == pytest.approx(
-        central_difference(lambda m: op(WHEEL, SOIL, ROVER.replace(mass=m), condition).slip, 10000.0, 1e-4), rel=1e-6)
+    model = MODELS["flexible"]
+
+    def outputs(x):
+        wheel = WHEEL.replace(width=x[0], diameter=x[1], lam=x[2])
+        rover = ROVER.replace(mass=x[3])
+        op = fv.operating_point(wheel, SOIL, rover, condition, model=model)
+        grade = fv.gradeability(wheel, SOIL, rover, model=model)
+        return jnp.stack([op.slip, op.energy, grade.slope])
+
+    x0 = np.array([float(WHEEL.width), float(WHEEL.diameter), float(WHEEL.lam), 10000.0])
+    forward = jax.jit(outputs)
+    jacobian = np.asarray(jax.jit(jax.jacfwd(outputs))(jnp.asarray(x0)))
+    for k, name in enumerate(("operating slip", "energy", "gradeability")):
+        for j in range(x0.size):
+            along = lambda v, j=j: forward(jnp.asarray(np.where(np.arange(x0.size) == j, v, x0)))[k]
+            expected = central_difference(along, x0[j], 1e-4)
+            assert jacobian[k, j] == pytest.approx(expected, rel=1e-6), (name, j)
 
 
 def test_flags_say_what_the_model_cannot_do():

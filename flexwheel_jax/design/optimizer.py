@@ -429,6 +429,24 @@ def evaluate_designs(problem: Problem, designs, options: Optional[Options] = Non
 
 
 _VALUE_KERNELS: dict[Any, Callable] = {}
+#: Designs per call of a value kernel: larger batches run in chunks of this many rows (the
+#: last one padded), so every batch larger than this reuses one compiled shape.
+VALUE_CHUNK = 256
+
+
+def _in_chunks(kernel: Callable, z: np.ndarray, data) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """kernel(z, data) over the rows of z: in one call up to `VALUE_CHUNK` rows, else in chunks of
+    that size (the last one padded with copies of the first row, whose results are dropped)."""
+    n = len(z)
+    size = min(n, VALUE_CHUNK)
+    parts = []
+    for start in range(0, n, size):
+        rows = z[start:start + size]
+        padded = np.concatenate([rows, np.repeat(z[:1], size - len(rows), axis=0)]) if len(rows) < size else rows
+        parts.append((len(rows), jax.device_get(kernel(jnp.asarray(padded), data))))
+    F = np.concatenate([np.asarray(out[0])[:k] for k, out in parts])
+    q = {key: np.concatenate([np.asarray(out[1][key])[:k] for k, out in parts]) for key in parts[0][1][1]}
+    return F, q
 
 
 def evaluate_values(problem: Problem, designs, options: Optional[Options] = None) -> dict[str, np.ndarray]:
@@ -456,9 +474,7 @@ def evaluate_values(problem: Problem, designs, options: Optional[Options] = None
             return jnp.where(jnp.isfinite(F), F, 0.0), dict(q, valid=q["valid"] & finite)
         _VALUE_KERNELS[config] = jax.jit(jax.vmap(one, in_axes=(0, None)))
     z = scaled_design(problem, np.asarray(designs, float).reshape(-1, 3))
-    F, q = jax.device_get(_VALUE_KERNELS[config](jnp.asarray(z, data.lower.dtype), data))
-    F = np.asarray(F)
-    q = {k: np.asarray(v) for k, v in q.items()}
+    F, q = _in_chunks(_VALUE_KERNELS[config], np.asarray(z, data.lower.dtype), data)
     constraints = F[:, 1:]
     feasible = q["valid"] & np.all(constraints <= 0.0, axis=1)
     return dict(q, constraints=constraints, feasible=feasible)
