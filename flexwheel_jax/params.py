@@ -268,8 +268,11 @@ def slip_in_range(slip, model=None):
 
 
 def _common_float_dtype(leaves):
+    # Python scalars, and weakly typed arrays (Python scalars passed through `jax.jit`), take the
+    # dtype of the typed leaves, as in JAX's own promotion.
     floats = [jnp.result_type(leaf) for leaf in leaves
-              if hasattr(leaf, "dtype") and jnp.issubdtype(jnp.result_type(leaf), jnp.floating)]
+              if hasattr(leaf, "dtype") and not getattr(leaf, "weak_type", False)
+              and jnp.issubdtype(jnp.result_type(leaf), jnp.floating)]
     if not floats:
         return jnp.result_type(float)
     dtype = floats[0]
