@@ -27,3 +27,17 @@ os.environ.setdefault("FLEXWHEEL_CACHE_DIR", str(ROOT / ".pytest_cache" / "xla")
 from flexwheel_jax.cache import enable_compilation_cache  # noqa: E402
 
 enable_compilation_cache()
+
+
+# The longest files first (seconds measured in one process on the 2-core machine, rounded): with
+# `--dist loadfile` each file runs whole on one worker, so starting the long ones first keeps both
+# workers busy to the end instead of leaving one long file for last. Order only; nothing is skipped.
+_LONGEST_FIRST = {
+    "test_properties.py": 190, "test_robust.py": 145, "test_mission.py": 140, "test_grad.py": 95,
+    "test_vehicle.py": 75, "test_sweep.py": 65, "test_validation.py": 60, "test_design.py": 60,
+    "test_benchmark.py": 50, "test_reference.py": 45, "test_robust_statistics.py": 40,
+}
+
+
+def pytest_collection_modifyitems(session, config, items):
+    items.sort(key=lambda item: -_LONGEST_FIRST.get(item.path.name, 0))

@@ -181,7 +181,8 @@ def test_mission_optimum_against_a_dense_grid(problem, optimum):
     # no feasible grid design beats the optimum; the optimum is within the grid's resolution of the best
     assert optimum.mission_energy <= best * (1 + 1e-9)
     assert optimum.mission_energy >= best * (1 - 0.01)
-    assert optimum.limits["wheel_mass"]["active"]
+    # the default mission's two active limits (issue 10, item 5): the mass budget and the deflection
+    assert optimum.limits["wheel_mass"]["active"] and optimum.limits["deformation"]["active"]
 
 
 def test_mission_optimum_against_a_zoomed_grid(problem, optimum):
