@@ -21,6 +21,7 @@ for `bulldozing="source"`, F_p (Eq. 32) for `tread="source"`, each 0 otherwise.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from typing import Any, NamedTuple
 
@@ -308,31 +309,25 @@ def traction_from_static(static: StaticState, wheel: Wheel, soil: Soil, load, sl
     )
 
 
-def _traction_point(wheel: Wheel, soil: Soil, load, slip, model: Model | None = None,
-                    nodes: int = DEFAULT_NODES) -> Traction:
-    """Scalar traction with canonicalisation and the input-range flag (traceable, no raising).
+@functools.partial(jax.jit, static_argnums=5)
+def traction_point(wheel: Wheel, soil: Soil, load, slip, model: Model | None = None,
+                   nodes: int = DEFAULT_NODES) -> Traction:
+    """Scalar traction of one wheel at one load and slip (traceable, never raising; vmap it).
 
-    Staged as its own `jax.jit` (`traction_point`, `nodes` static; the model's options are
-    static through its pytree structure), so a kernel that
-    calls it several times (a root's bracket scan, its iterations and its linearisation, the
-    final evaluation) traces the model once: JAX reuses the staged jaxpr for every call with the
-    same shapes, and XLA inlines it. Results are those of the unstaged function.
+    Args: wheel (`Wheel`), soil (`Soil`), load W (N), slip i (-), model (`Model`, default
+    `Model()`; its coefficients may be traced, its options are static through its pytree
+    structure), nodes (quadrature setting, static). Returns the `Traction` with the input-range
+    flag (INVALID_INPUT) added to its status. Inputs are canonicalised (one float dtype) but not
+    checked: `traction` is the checking, raising entry point.
+
+    Staged as its own `jax.jit`, so a kernel that calls it several times (a root's bracket scan,
+    its iterations and its linearisation, the final evaluation) traces the model once: JAX
+    reuses the staged jaxpr for every call with the same shapes, and XLA inlines it.
     """
     wheel, soil, load, slip, model, ok = canonicalize(wheel, soil, load, slip, as_model(model))
     static = solve_static(wheel, soil, load, model, nodes)
     result = traction_from_static(static, wheel, soil, load, slip, model, nodes)
     return dataclasses.replace(result, status=result.status | jnp.where(ok, 0, st.INVALID_INPUT).astype(jnp.int32))
-
-
-traction_point = jax.jit(_traction_point, static_argnums=5)
-traction_point.__doc__ = """Scalar traction of one wheel at one load and slip (traceable, never raising; vmap it).
-
-Args: wheel (`Wheel`), soil (`Soil`), load W (N), slip i (-), model (`Model`, default `Model()`;
-its coefficients may be traced), nodes (quadrature setting, static). Returns the `Traction` with the input-range flag
-(INVALID_INPUT) added to its status. Inputs are canonicalised (one float dtype) but not checked:
-`traction` is the checking, raising entry point. Staged with `jax.jit` so repeated calls inside
-one kernel trace the model once."""
-_traction_jit = traction_point
 
 
 def traction(wheel: Wheel, soil: Soil, load: ArrayLike, slip: ArrayLike, *,
@@ -361,7 +356,7 @@ def traction(wheel: Wheel, soil: Soil, load: ArrayLike, slip: ArrayLike, *,
     eager = check and is_concrete(wheel, soil, load, slip, model)
     if eager:
         validate_inputs(wheel, soil, load, slip, model)
-    result = broadcast_map(lambda w, s, l, i, m: _traction_jit(w, s, l, i, m, nodes),
+    result = broadcast_map(lambda w, s, l, i, m: traction_point(w, s, l, i, m, nodes),
                            (wheel, soil, load, slip, model))
     if eager:
         st.raise_for_status(result.status, f"traction ({model.label})")

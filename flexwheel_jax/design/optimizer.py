@@ -438,14 +438,12 @@ def _in_chunks(kernel: Callable, z: np.ndarray, data) -> tuple[np.ndarray, dict[
     """kernel(z, data) over the rows of z: in one call up to `VALUE_CHUNK` rows, else in chunks of
     that size (the last one padded with copies of the first row, whose results are dropped)."""
     n = len(z)
-    size = min(n, VALUE_CHUNK)
-    parts = []
-    for start in range(0, n, size):
-        rows = z[start:start + size]
-        padded = np.concatenate([rows, np.repeat(z[:1], size - len(rows), axis=0)]) if len(rows) < size else rows
-        parts.append((len(rows), jax.device_get(kernel(jnp.asarray(padded), data))))
-    F = np.concatenate([np.asarray(out[0])[:k] for k, out in parts])
-    q = {key: np.concatenate([np.asarray(out[1][key])[:k] for k, out in parts]) for key in parts[0][1][1]}
+    size = min(n, VALUE_CHUNK) or 1          # an empty batch: one call on no rows, as before
+    padded = np.concatenate([z, np.repeat(z[:1], -n % size, axis=0)])
+    chunks = [jax.device_get(kernel(jnp.asarray(padded[start:start + size]), data))
+              for start in range(0, max(len(padded), 1), size)]
+    F = np.concatenate([F for F, _ in chunks])[:n]
+    q = {key: np.concatenate([q[key] for _, q in chunks])[:n] for key in chunks[0][1]}
     return F, q
 
 
