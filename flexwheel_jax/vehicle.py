@@ -160,7 +160,10 @@ def _scan_root(residual, grid: Array):
         low_value, high_value = values[index], values[index + 1]
         guess = lower - low_value * (upper - lower) / jnp.where(found, high_value - low_value, 1.0)
         upper = jnp.where(found, upper, lower)       # no bracket: an empty one, one solver step
-        root, info = increasing_root(f, lower, upper, guess, check_upper=False)
+        # The residual is dimensionless (pull over load, O(1)): at |residual| <= 64 eps it is at its
+        # rounding level (quadrature sums), where Newton steps only bounce; accept the iterate there.
+        eps = jnp.finfo(jnp.result_type(guess)).eps
+        root, info = increasing_root(f, lower, upper, guess, check_upper=False, ftol=64 * eps)
         root = jnp.where(at_start, grid[0], jnp.where(found, root, grid[-1]))
         dtype = jnp.result_type(root)
         return root, jnp.stack([at_start.astype(dtype), found.astype(dtype), info.converged.astype(dtype)])
