@@ -18,6 +18,11 @@ for extra in (ROOT / "experiments", ROOT / "tests"):
         sys.path.insert(0, str(extra))
 
 os.environ.setdefault("MPLBACKEND", "Agg")
+# The scripts the tests start run with the same dtype promotion: it is part of the key of the
+# persistent compilation cache, so with it they load the kernels the tests compiled (a script
+# test of a mission paid 57 s of compilation without it, 17 s with it), and the scripts are
+# held to strict promotion as well.
+os.environ.setdefault("JAX_NUMPY_DTYPE_PROMOTION", "strict")
 
 # One persistent compilation cache for the test process and the scripts it starts
 # (flexwheel_jax.cache): a kernel compiled once in the run is loaded, not compiled again,
