@@ -341,49 +341,64 @@ def pareto_figure(front, path, reference=None, label: str = "epsilon-constraint 
     plt.close(fig)
 
 
+#: Panels of `robust_figure`: (quantity, display scale from SI, unit, the limit kind drawn on it).
+_ROBUST_PANELS = {False: (("drawbar_pull", 1.0, "N", "drawbar_pull_min"), ("sinkage", 1e3, "mm", "sinkage")),
+                  True: (("mission_energy", 1.0 / 3.6, "Wh/km", "mission_energy"),
+                         ("deformation", 1e3, "mm", "deformation"), ("sinkage", 1e3, "mm", "sinkage"),
+                         ("gradeability", 180.0 / np.pi, "deg", "gradeability"))}
+
+
 def robust_figure(result, path, bins: int = 120) -> None:
-    """Distributions of drawbar pull and sinkage of a robust optimum and of the nominal optimum on the
-    verification samples (`DesignResult.robust_samples`), with the limits and the objective's statistic marked.
+    """Distributions of drawbar pull and sinkage (a mission: energy, deformation, sinkage, gradeability) of a robust
+    optimum and of the nominal optimum on the verification samples (`DesignResult.robust_samples`), with
+    the limits and the objective's statistic marked.
 
     Invalid samples (the model cannot represent them) are left out of the histograms and counted in
     the legend, as are the samples beyond the 0.1 % and 99.9 % quantiles (the axis range); the
     probabilities in the legend count invalid samples as violations (`design.verification`).
     """
     problem, robust = result.problem, result.robust
-    samples = result.robust_samples
     colors = {"robust": "tab:blue", "nominal": "tab:orange"}
-    fig, axes = plt.subplots(1, 2, figsize=(13, 4.8), constrained_layout=True)
-    for ax, quantity, scale, unit in ((axes[0], "drawbar_pull", 1.0, "N"), (axes[1], "sinkage", 1e3, "mm")):
-        shown = np.concatenate([np.asarray(d[quantity])[np.asarray(d["valid"], bool)] * scale for d in samples.values()])
-        span = (float(np.quantile(shown, 0.001)), float(np.quantile(shown, 0.999)))    # long tails cut, counted
-        for label_, data in samples.items():
-            valid = np.asarray(data["valid"], bool)
-            values = np.asarray(data[quantity])[valid] * scale
-            stats = robust[label_]
-            outside = int(np.count_nonzero((values < span[0]) | (values > span[1])))
-            text = f"{label_} design ({np.count_nonzero(~valid)} invalid, {outside} outside the axis)"
-            if quantity == "drawbar_pull" and problem.objective == "drawbar_pull":
-                value = stats["objective"]["statistic"]["estimate"]
-                ax.axvline(value, color=colors[label_], ls="--", lw=1.2)
-                text += f": {problem.statistic_label} = {value:.0f} N"
-            ax.hist(values, bins=bins, range=span, density=True, histtype="stepfilled", alpha=0.45,
-                    color=colors[label_], label=text)
-        for name, check in robust["robust"]["limits"].items():
-            kind = name[len("chance["):-1] if name.startswith("chance[") else name
-            if kind != {"drawbar_pull": "drawbar_pull_min", "sinkage": "sinkage"}[quantity]:
-                continue
-            shares = ", ".join(f"{label_} {robust[label_]['limits'][name]['violation_probability']['estimate']:.3f}"
-                               for label_ in samples)
-            bound = f" (allowed {check['probability']:g})" if check["probability"] is not None else " (nominal limit)"
-            ax.axvline(check["limit"] * scale, color="tab:red", lw=1.6,
-                       label=f"limit {check['limit'] * scale:g} {unit}; P(violated): {shares}{bound}")
-        ax.set_xlabel(f"{quantity.replace('_', ' ')} ({unit})")
-        ax.set_ylabel(f"probability density (1/{unit})")
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=7.5, loc="upper left" if quantity == "sinkage" else "upper right")
+    panels = _ROBUST_PANELS[problem.mission is not None]
+    rows = (len(panels) + 1) // 2
+    fig, axes = plt.subplots(rows, 2, figsize=(13, 4.8 * rows), constrained_layout=True)
+    for ax, (quantity, scale, unit, kind_shown) in zip(np.ravel(axes), panels):
+        _robust_panel(ax, result, quantity, scale, unit, kind_shown, colors, bins)
     u = problem.uncertainty
     fig.suptitle(f"{problem.name}: {robust['verification_samples']:,} fresh soil samples ({u.distribution}); "
                  f"robust D = {result.diameter:.3g} m, B = {result.width:.3g} m, lam = {result.lam:.3g}; nominal "
                  f"D, B, lam = {', '.join(f'{v:.3g}' for v in robust['nominal_design']['design'])}", fontsize=10)
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     save_figure(fig, path)
+
+
+def _robust_panel(ax, result, quantity, scale, unit, kind_shown, colors, bins) -> None:
+    """One histogram of `robust_figure`: both designs, the objective's statistic, the limits on `kind_shown`."""
+    problem, robust, samples = result.problem, result.robust, result.robust_samples
+    shown = np.concatenate([np.asarray(d[quantity])[np.asarray(d["valid"], bool)] * scale for d in samples.values()])
+    span = (float(np.quantile(shown, 0.001)), float(np.quantile(shown, 0.999)))    # long tails cut, counted
+    for label_, data in samples.items():
+        valid = np.asarray(data["valid"], bool)
+        values = np.asarray(data[quantity])[valid] * scale
+        stats = robust[label_]
+        outside = int(np.count_nonzero((values < span[0]) | (values > span[1])))
+        text = f"{label_} design ({np.count_nonzero(~valid)} invalid, {outside} outside the axis)"
+        if quantity == problem.objective:
+            value = stats["objective"]["statistic"]["estimate"] * scale
+            ax.axvline(value, color=colors[label_], ls="--", lw=1.2)
+            text += f": {problem.statistic_label} = {value:.4g} {unit}"
+        ax.hist(values, bins=bins, range=span, density=True, histtype="stepfilled", alpha=0.45,
+                color=colors[label_], label=text)
+    for name, check in robust["robust"]["limits"].items():
+        kind = name[len("chance["):-1] if name.startswith("chance[") else name
+        if kind != kind_shown:
+            continue
+        shares = ", ".join(f"{label_} {robust[label_]['limits'][name]['violation_probability']['estimate']:.3f}"
+                           for label_ in samples)
+        bound = f" (allowed {check['probability']:g})" if check["probability"] is not None else " (nominal limit)"
+        ax.axvline(check["limit"] * scale, color="tab:red", lw=1.6,
+                   label=f"limit {check['limit'] * scale:.4g} {unit}; P(violated): {shares}{bound}")
+    ax.set_xlabel(f"{quantity.replace('_', ' ')} ({unit})")
+    ax.set_ylabel(f"probability density (1/{unit})")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7.5, loc="upper left" if quantity == "sinkage" else "upper right")

@@ -82,6 +82,10 @@ def main(argv=None) -> int:
     if (args.pareto or args.points) and problem.mission is None:
         print("error: --pareto needs a mission problem ([vehicle] and [[conditions]])", file=sys.stderr)
         return 2
+    if (args.pareto or args.points) and problem.uncertainty is not None:
+        print("error: --pareto: robust Pareto fronts are not supported; drop [uncertainty] to trace the "
+              "nominal front", file=sys.stderr)
+        return 2
     points = args.points or (problem.pareto[1] if problem.pareto else 16)
     if front_wanted and not 3 <= points <= 256:
         print("error: --points must be in [3, 256]", file=sys.stderr)
@@ -250,8 +254,9 @@ def _limit_grid(problem, ev, name):
 
     if name.startswith("chance["):
         kind = fwd.limit_kind(name)
-        values = ev["chance_quantile"][..., fwd.CHANCE_LIMITS.index(kind)]
-        return values, problem.chance[kind][0], fwd.LIMIT_UNITS[kind]
+        unit, factor = fwd.DISPLAY_UNITS.get(kind, (fwd.LIMIT_UNITS[kind], 1.0))
+        values = ev["chance_quantile"][..., problem.chance_kinds.index(kind)]
+        return values * factor, problem.chance[kind][0] * factor, unit
     unit, factor = fwd.DISPLAY_UNITS.get(name, (fwd.LIMIT_UNITS[name], 1.0))
     if problem.mission is not None and name in ("sinkage", "torque", "deformation"):
         values = np.max(ev[f"condition_{name}"], axis=-1)

@@ -58,3 +58,62 @@ def problem_file_error(tmp_path, case: str, text: str) -> tuple[str, str]:
     with pytest.raises(fwd.ProblemError) as err:
         fwd.load_problem(path)
     return str(path), str(err.value)
+
+
+def robust_mission_text(samples: int = 64, verification_samples: int = 2048) -> str:
+    """optimize/problems/pressurized_rover_mission_robust.toml with the lyasko sinkage (as
+    `fast_mission_text`), fewer design samples and fewer verification samples, and the chance limits
+    enforced at their own probability (no confidence back-off): one small robust
+    mission kernel for tests/test_robust_mission.py."""
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "optimize" / "problems" / "pressurized_rover_mission_robust.toml"
+    text = path.read_text()
+    for old, new in (('sinkage = "equilibrium"', 'sinkage = "lyasko"'),
+                     ("samples = 512 ", f"samples = {samples} "),
+                     ("verification_samples = 20000", f"verification_samples = {verification_samples}"),
+                     # no back-off: on 64 samples it would enforce p = 0.005 instead of 0.05
+                     ("confidence = 0.95 ", "# confidence = 0.95 ")):
+        assert old in text, old
+        text = text.replace(old, new)
+    return text
+
+
+def kernel_values(runner, z, data=None):
+    """(F, J, out) of scaled designs z (k, 3) through an optimiser kernel (`design.optimizer._Runner`,
+    zero iterations: one value and Jacobian J = dF/dz per design), in batches of its lanes (the
+    padding lanes, at z = 0.5, are dropped); `out` is the first batch's raw output."""
+    import numpy as np
+
+    parts = []
+    for start in range(0, len(z), runner.lanes):
+        lanes = np.full((runner.lanes, 3), 0.5)
+        chunk = z[start:start + runner.lanes]
+        lanes[: len(chunk)] = chunk
+        out = runner.run(np.arcsin(np.sqrt(lanes)), np.zeros((runner.lanes, runner.m)), np.ones(runner.lanes),
+                         np.ones(runner.lanes, bool), 1.0, 0, data=data)
+        parts.append((np.asarray(out["F"])[: len(chunk)], np.asarray(out["J"])[: len(chunk)], out))
+    return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]), parts[0][2]
+
+
+def central_differences(runner, z, data, step: float = 1e-6):
+    """dF/dz (rows of F, 3) by central differences of `kernel_values` at z (in the interior)."""
+    import numpy as np
+
+    points = [z] + [z + sign * step * np.eye(3)[i] for i in range(3) for sign in (1.0, -1.0)]
+    F, _, _ = kernel_values(runner, np.array(points), data)
+    return np.stack([(F[1 + 2 * i] - F[2 + 2 * i]) / (2 * step) for i in range(3)], axis=1)
+
+
+def cached_runs(read_problem, options):
+    """(problem, solved, runner): zero-argument functions, each computed once per test module, of the
+    problem `read_problem()` returns, its optimum under `options` and its optimiser kernel (`_Runner`)."""
+    from functools import lru_cache
+
+    import flexwheel_jax.design as fwd
+    from flexwheel_jax.design.optimizer import _Runner
+
+    problem = lru_cache(maxsize=None)(read_problem)
+    solved = lru_cache(maxsize=None)(lambda: fwd.optimize(problem(), options))
+    runner = lru_cache(maxsize=None)(lambda: _Runner(problem(), options))
+    return problem, solved, runner

@@ -13,17 +13,15 @@ import json
 import os
 import subprocess
 import sys
-from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
 import pytest
-from helpers import problem_file_error
+from helpers import cached_runs, central_differences, kernel_values, problem_file_error
 
 import flexwheel_jax as fw
 import flexwheel_jax.design as fwd
 from flexwheel_jax.design import statistics as rs
-from flexwheel_jax.design.optimizer import _Runner
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / "tests" / "data"
@@ -32,29 +30,7 @@ OPTIONS = fwd.Options(starts=8)
 SINKAGE = "chance[sinkage]"
 
 
-@lru_cache(maxsize=None)
-def problem() -> fwd.Problem:
-    return fwd.load_problem(SMALL)
-
-
-@lru_cache(maxsize=None)
-def solved():
-    return fwd.optimize(problem(), OPTIONS)
-
-
-@lru_cache(maxsize=None)
-def runner() -> _Runner:
-    return _Runner(problem(), OPTIONS)
-
-
-def kernel_values(z: np.ndarray, data=None):
-    """(F, J) of up to 8 scaled designs z (k, 3) through the optimiser's kernel (J = dF/dz)."""
-    r = runner()
-    lanes = np.zeros((r.lanes, 3))
-    lanes[: len(z)] = z
-    out = r.run(np.arcsin(np.sqrt(lanes)), np.zeros((r.lanes, r.m)), np.ones(r.lanes), np.ones(r.lanes, bool),
-                1.0, 0, data=data)
-    return np.asarray(out["F"])[: len(z)], np.asarray(out["J"])[: len(z)], out
+problem, solved, runner = cached_runs(lambda: fwd.load_problem(SMALL), OPTIONS)
 
 
 # ----------------------------------------------------------------------------- problem and schema
@@ -104,9 +80,9 @@ BAD = {
                                    "[uncertainty] section"),
     "statistic without uncertainty": (BASE[:BASE.index("[uncertainty]")].replace(LIMITS, "sinkage = 0.045"),
                                       "[objective] statistic: 'quantile' needs an [uncertainty] section"),
-    "uncertainty with a vehicle": ((ROOT / "optimize" / "problems" / "pressurized_rover_mission.toml").read_text()
-                                   + BASE[BASE.index("[uncertainty]"):],
-                                   "[uncertainty] with [vehicle]: robust mission problems are not supported yet"),
+    "uncertainty with a Pareto front": ((ROOT / "optimize" / "problems" / "pressurized_rover_mission.toml").read_text()
+                                        + BASE[BASE.index("[uncertainty]"):],
+                                        "[pareto] with [uncertainty]: robust Pareto fronts are not supported"),
 }
 
 
@@ -136,16 +112,6 @@ def test_python_api_errors():
 
 # ----------------------------------------------------------------------------- derivatives
 
-def central_differences(z: np.ndarray, data, step: float = 1e-6) -> np.ndarray:
-    """dF/dz by central differences of the kernel's values (z in the interior)."""
-    points = [z]
-    for i in range(3):
-        for sign in (1.0, -1.0):
-            points.append(z + sign * step * np.eye(3)[i])
-    F, _, _ = kernel_values(np.array(points), data)
-    return np.stack([(F[1 + 2 * i] - F[2 + 2 * i]) / (2 * step) for i in range(3)], axis=1)
-
-
 @pytest.mark.parametrize("statistic", fwd.STATISTICS)
 def test_statistic_and_chance_gradients_match_central_differences(statistic):
     """The Jacobian the optimiser uses (forward mode through the samples, the smoothed quantile's implicit
@@ -155,9 +121,9 @@ def test_statistic_and_chance_gradients_match_central_differences(statistic):
         [float(s == statistic) for s in fwd.STATISTICS]))
     data = r.data.replace(samples=samples)
     z = np.array([0.3, 0.62, 0.8])
-    F, J, out = kernel_values(z[None], data)
+    F, J, out = kernel_values(runner(), z[None], data)
     assert bool(out["valid"][0])
-    fd = central_differences(z, data)
+    fd = central_differences(runner(), z, data)
     names = problem().limit_names
     rows = {"objective": 0, SINKAGE: 1 + list(r.rows).index(names.index(SINKAGE))}
     for label, row in rows.items():

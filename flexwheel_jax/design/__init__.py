@@ -19,16 +19,17 @@ from .mass import DEFAULT_MASS_MODEL, MassModel, wheel_mass
 from .optimizer import Options, evaluate_designs, evaluate_values, optimize, start_points, warm_up
 from .mission import MISSION_LIMITS, MISSION_OBJECTIVES, Mission, MissionCondition
 from .pareto import ParetoFront, hypervolume_2d, non_dominated, pareto_front
-from .problem import (CHANCE_LIMITS, DISPLAY_UNITS, LIMIT_UNITS, LIMITS, OBJECTIVE_UNITS, OBJECTIVES, STATISTICS,
+from .problem import (CHANCE_LIMITS, DISPLAY_UNITS, MISSION_CHANCE_LIMITS, LIMIT_UNITS, LIMITS, OBJECTIVE_UNITS, OBJECTIVES, STATISTICS,
                       VARIABLES, Problem, ProblemError, chance_name, chance_words, limit_kind, load_problem,
                       problem_from_dict)
 from .uncertainty import Uncertainty, draw_samples, read_uncertainty, verification_samples
-from .verification import nominal_problem, verify
+from .verification import nominal_problem, sample_outputs, verify
 from .report import DesignResult
 from .spread import SPREAD_MODELS, model_spread, spread_table
 
 __all__ = [
     "CHANCE_LIMITS",
+    "MISSION_CHANCE_LIMITS",
     "STATISTICS",
     "Uncertainty",
     "chance_name",
@@ -37,6 +38,7 @@ __all__ = [
     "limit_kind",
     "nominal_problem",
     "read_uncertainty",
+    "sample_outputs",
     "verification_samples",
     "verify",
     "DISPLAY_UNITS",

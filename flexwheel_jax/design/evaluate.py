@@ -24,9 +24,9 @@ A mission problem (`Problem.mission`, `design.mission`) has its own quantities a
 sense = +1 maximised, -1 minimised). The limit vector follows `Problem.limit_names`.
 
 A robust problem (`Problem.uncertainty`, `design.robust`) carries its soil samples in
-`DesignData.samples`: the quantities above are evaluated at the nominal soil (the plain limits'
-rows) and on every sample; the objective becomes the statistic over the samples and the chance
-rows `chance[<quantity>]` follow the single-point rows.
+`DesignData.samples`: the quantities above (or a mission's) are evaluated at the nominal soil
+(the plain limits' rows) and on every sample; the objective becomes the statistic over the
+samples and the chance rows `chance[<quantity>]` follow the single-point (or mission) rows.
 """
 
 from __future__ import annotations
@@ -44,13 +44,13 @@ from ..params import Soil, Wheel
 from ..quadrature import DEFAULT_NODES
 from ..traction import traction_point
 from .mass import MassModel
-from .mission import MISSION_OBJECTIVES, MissionData, mission_data, mission_quantities, mission_rows
-from .problem import CHANCE_LIMITS, LIMITS, OBJECTIVES, Problem
-from .robust import SampleData, robust_functions, sample_data
+from .mission import FIRST_SLIP_LIMIT, MISSION_OBJECTIVES, MissionData, mission_data, mission_quantities, mission_rows
+from .problem import CHANCE_LIMITS, LIMITS, MISSION_CHANCE_LIMITS, OBJECTIVES, Problem
+from .robust import SampleData, mission_sample_values, robust_functions, sample_data, sample_values
 
 __all__ = ["DesignData", "ModelConfig", "prepare", "limit_rows", "problem_rows", "design_quantities",
-           "mission_design_quantities", "sample_quantities", "placeholders", "scaled_functions",
-           "functions_and_jacobian"]
+           "mission_design_quantities", "sample_quantities", "mission_sample_quantities", "placeholders",
+           "scaled_functions", "functions_and_jacobian"]
 
 
 @jax.tree_util.register_dataclass
@@ -140,10 +140,18 @@ def limit_rows(n_slips: int, chance: bool = False) -> np.ndarray:
     return np.array(rows + (list(range(len(LIMITS), len(LIMITS) + len(CHANCE_LIMITS))) if chance else []))
 
 
+def robust_mission_rows(n_conditions: int) -> np.ndarray:
+    """`mission_rows`, then one row per `MISSION_CHANCE_LIMITS` name (a robust mission)."""
+    first = FIRST_SLIP_LIMIT + n_conditions
+    return np.array(mission_rows(n_conditions) + list(range(first, first + len(MISSION_CHANCE_LIMITS))))
+
+
 def problem_rows(problem: Problem) -> np.ndarray:
     """Index into `problem.limit_names` of each constraint row (single-point or mission order)."""
     if problem.mission is None:
         return limit_rows(len(problem.slips), problem.uncertainty is not None)
+    if problem.uncertainty is not None:
+        return robust_mission_rows(len(problem.mission.conditions))
     return np.array(mission_rows(len(problem.mission.conditions)))
 
 
@@ -187,6 +195,19 @@ def mission_design_quantities(x: Float[Array, "3"], data: DesignData, config: Mo
     return q
 
 
+def mission_sample_quantities(x: Float[Array, "3"], data: DesignData, config: ModelConfig, soils: Soil,
+                              masses: Float[Array, " n"]) -> dict[str, Array]:
+    """`mission_design_quantities` of one design on every soil sample and vehicle mass (soils with fields
+    of shape (n,), masses kg; arrays with a leading sample axis) and its per-sample objective `objective`."""
+    def one(soil, mass):
+        mission = data.mission
+        mission = dataclasses.replace(mission, vehicle=mission.vehicle.replace(mass=mass))
+        return mission_design_quantities(x, data.replace(soil=soil, mission=mission, samples=None), config)
+    q = jax.vmap(one)(soils, masses)
+    q["objective"] = q["objectives"] @ data.objective_weights
+    return q
+
+
 def sample_quantities(x: Float[Array, "3"], data: DesignData, config: ModelConfig, soils: Soil,
                       loads: Float[Array, " n"]) -> dict[str, Array]:
     """`design_quantities` of one design on every soil sample (soils with fields of shape (n,), loads N;
@@ -219,11 +240,42 @@ def _single_point_functions(x, data: DesignData, config: ModelConfig):
     if data.samples is None:
         return objective, raw, rows, q
     chance = data.limit_values[len(LIMITS):len(LIMITS) + len(CHANCE_LIMITS)]
-    objective, chance_raw, robust = robust_functions(per_sample, per_sample["objective"], data.samples, chance,
+    objective, chance_raw, robust = robust_functions(sample_values(per_sample), per_sample["valid"],
+                                                     per_sample["objective"], data.samples, chance, CHANCE_LIMITS,
                                                      data.load, data.objective_sense)
     samples_valid = robust.pop("samples_valid")
     q.update(robust, valid=q["valid"] & samples_valid)
     return objective, jnp.concatenate([raw, chance_raw]), limit_rows(data.slips.shape[0], True), q
+
+
+def _mission_functions(x, data: DesignData, config: ModelConfig):
+    """(objective, raw rows g, row indices, quantities) of a mission problem, robust or not.
+
+    With samples the nominal soil and vehicle are one more lane of the samples' vmap (one mission
+    graph to compile); the vehicle mass of sample i is m W_i / W (a load cov is payload uncertainty)."""
+    count = data.mission.slopes.shape[0]
+    if data.samples is None:
+        q = mission_design_quantities(x, data, config)
+    else:
+        prepend = lambda nominal, batch: jnp.concatenate([jnp.reshape(nominal, (1,)), batch])
+        soils = jax.tree_util.tree_map(prepend, data.soil, data.samples.soils)
+        mass = data.mission.vehicle.mass
+        both = mission_sample_quantities(x, data, config, soils, prepend(mass, mass * data.samples.loads / data.load))
+        q = jax.tree_util.tree_map(lambda a: a[0], both)
+        per_sample = jax.tree_util.tree_map(lambda a: a[1:], both)
+        q.pop("objective")
+    objective = jnp.dot(data.objective_weights, q.pop("objectives"))
+    raw = q.pop("rows")
+    if data.samples is None:
+        return objective, raw, np.array(mission_rows(count)), q
+    first = FIRST_SLIP_LIMIT + count
+    chance = data.limit_values[first:first + len(MISSION_CHANCE_LIMITS)]
+    statistic, chance_raw, robust = robust_functions(
+        mission_sample_values(per_sample), per_sample["valid"], per_sample["objective"], data.samples, chance,
+        MISSION_CHANCE_LIMITS, data.load, data.objective_sense)
+    samples_valid = robust.pop("samples_valid")
+    q.update(robust, valid=q["valid"] & samples_valid)
+    return statistic, jnp.concatenate([raw, chance_raw]), robust_mission_rows(count), q
 
 
 def scaled_functions(z: Float[Array, "3"], data: DesignData, config: ModelConfig):
@@ -232,10 +284,7 @@ def scaled_functions(z: Float[Array, "3"], data: DesignData, config: ModelConfig
     if data.mission is None:
         objective, raw, rows, q = _single_point_functions(x, data, config)
     else:
-        q = mission_design_quantities(x, data, config)
-        objective = jnp.dot(data.objective_weights, q.pop("objectives"))
-        raw = q.pop("rows")
-        rows = np.array(mission_rows(data.mission.slopes.shape[0]))
+        objective, raw, rows, q = _mission_functions(x, data, config)
     q["objective"] = objective
     f = -data.objective_sense * objective / data.objective_scale
     g = jnp.where(data.limit_mask[rows] > 0, raw, -1.0)

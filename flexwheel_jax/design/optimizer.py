@@ -63,7 +63,7 @@ from .problem import (CHANCE_LOWER, DISPLAY_UNITS, LIMIT_UNITS, LIMITS, LOWER_LI
 from .report import (DesignResult, bound_multipliers, display_objective, limit_multipliers, limit_quantity,
                      limit_words, mission_fields, multiplier_sentences, robust_fields)
 from .uncertainty import draw_samples
-from .verification import CHUNK, nominal_problem, sample_outputs, verify
+from .verification import nominal_problem, sample_outputs, verify
 
 __all__ = ["Options", "evaluate_designs", "evaluate_values", "optimize", "start_points", "warm_up"]
 
@@ -372,7 +372,7 @@ def warm_up(problem: Problem, options: Optional[Options] = None) -> float:
     if problem.uncertainty is not None and options.verify:    # the nominal solve and the verification's kernel
         warm_up(nominal_problem(problem), options)
         soils, loads = draw_samples(problem.uncertainty, problem.soil, problem.load, count=1)
-        sample_outputs(problem, problem_design(problem, z[0]), soils, loads, options.nodes, chunk=CHUNK)
+        sample_outputs(problem, problem_design(problem, z[0]), soils, loads, options.nodes)
     return time.perf_counter() - started
 
 
@@ -623,12 +623,13 @@ def _optimize(problem, options, runner, bar, started, z0=None, per_lane=False):
 
 def _tractions_per_evaluation(problem: Problem) -> int:
     """Traction evaluations behind one design evaluation: one per slip; for a mission, per condition the
-    slip scan, about 4 root steps, the root and the slip-limit check, plus as many for gradeability."""
+    slip scan, about 4 root steps, the root and the slip-limit check, plus as many for gradeability;
+    times (1 + samples) for a robust problem (the nominal soil and every sample)."""
+    samples = 0 if problem.uncertainty is None else problem.uncertainty.samples
     if problem.mission is None:
-        samples = 0 if problem.uncertainty is None else problem.uncertainty.samples
         return len(problem.slips) * (1 + samples)
     from ..vehicle import SCAN_POINTS
-    return (len(problem.mission.conditions) + 1) * (SCAN_POINTS + 6)
+    return (len(problem.mission.conditions) + 1) * (SCAN_POINTS + 6) * (1 + samples)
 
 
 def problem_design(problem: Problem, z) -> np.ndarray:
@@ -740,7 +741,7 @@ def _limit_table(problem: Problem, F_lane, mu_lane, rows, scale, tolerance, slop
 
 def _common_fields(problem: Problem, x, q: dict) -> dict:
     if problem.mission is not None:
-        return mission_fields(problem, x, q)
+        return dict(mission_fields(problem, x, q), robust=robust_fields(problem, q))
     return dict(robust=robust_fields(problem, q),
         diameter=float(x[0]), width=float(x[1]), lam=float(x[2]), objective=float(q["objective"]),
         drawbar_pull=float(q["drawbar_pull"]), wheel_mass=float(q["wheel_mass"]),
@@ -866,8 +867,9 @@ def _smallest_words(problem: Problem, name: str, excess: float) -> str:
     kind = limit_kind(name)
     if name.startswith("chance[") and kind not in CHANCE_LOWER:
         value, probability = problem.chance[kind]
+        unit, factor = DISPLAY_UNITS.get(kind, (LIMIT_UNITS[kind], 1.0))
         return (f" (the smallest {1 - probability:g} quantile of {kind} within the bounds is "
-                f"{value * (1.0 + excess):.4g} {LIMIT_UNITS[kind]} on the design samples, smoothed)")
+                f"{value * (1.0 + excess) * factor:.4g} {unit} on the design samples, smoothed)")
     if name in LIMIT_UNITS and name not in LOWER_LIMITS:
         unit, factor = DISPLAY_UNITS.get(name, (LIMIT_UNITS[name], 1.0))
         return f" (the smallest {name} within the bounds is {problem.limits[name] * (1.0 + excess) * factor:.4g} {unit})"

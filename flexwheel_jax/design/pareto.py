@@ -221,6 +221,10 @@ def pareto_front(problem: Problem, options: Optional[Options] = None, points: Op
     """
     if problem.mission is None:
         raise ProblemError(f"{problem.source or problem.name}: a Pareto front needs a mission problem ([vehicle])")
+    if problem.uncertainty is not None:
+        raise ProblemError(f"{problem.source or problem.name}: robust Pareto fronts are not supported; trace the "
+                           "front of the problem without [uncertainty] (problem.replace(uncertainty=None, "
+                           "statistic='mean', chance={}))")
     (default_objectives, default_points) = problem.pareto or (("total_wheel_mass", "mission_energy"), 16)
     objectives = tuple(objectives or default_objectives)
     points = int(points or default_points)

@@ -16,7 +16,11 @@ objective becomes a statistic over soil samples (`statistic` = "mean", "quantile
 at tail probability `level`, the lower tail of the maximised objective) and `chance` holds
 chance limits {name: (value, probability)}: P(sinkage > value) <= probability (likewise
 torque and deformation) and P(drawbar pull < value) <= probability (`drawbar_pull_min`).
-Plain `limits` keep their meaning, a limit at the nominal soil. See docs/robust.md.
+A robust mission (with [vehicle]) takes the statistic of mission energy, total wheel mass or
+gradeability (the upper tail of a minimised objective) and chance limits on sinkage, torque,
+deformation (each the largest over the conditions), mission_energy (P(E > value)) and
+gradeability (P(alpha_max < value)); `MISSION_CHANCE_LIMITS`. Plain `limits` keep their
+meaning, a limit at the nominal soil. See docs/robust.md.
 
 `load_problem(path)` reads the TOML schema of issue 3; every error is a `ProblemError`
 (a `ValueError`) that names the file, the section and the key.
@@ -47,6 +51,7 @@ __all__ = [
     "SOIL_PRESETS",
     "STATISTICS",
     "CHANCE_LIMITS",
+    "MISSION_CHANCE_LIMITS",
     "chance_name",
     "limit_kind",
     "is_lower_limit",
@@ -68,10 +73,14 @@ DISPLAY_UNITS = {"gradeability": ("deg", 180.0 / math.pi), "mission_energy": ("W
 LOWER_LIMITS = ("gradeability",)
 #: Statistics of the objective over the soil samples of a robust problem.
 STATISTICS = ("mean", "quantile", "cvar")
-#: Quantities that take a chance limit P(X > value) <= probability (drawbar_pull_min: P(DP < value)).
+#: Quantities of a single-point problem that take a chance limit P(X > value) <= probability
+#: (drawbar_pull_min: P(DP < value)).
 CHANCE_LIMITS = ("sinkage", "torque", "deformation", "drawbar_pull_min")
+#: Quantities of a mission problem that take a chance limit: sinkage, torque and deformation (the
+#: largest over the conditions), mission_energy (P(E > value)) and gradeability (P(alpha_max < value)).
+MISSION_CHANCE_LIMITS = ("sinkage", "torque", "deformation", "gradeability", "mission_energy")
 #: Chance limits on the lower tail (P(X < value) <= probability).
-CHANCE_LOWER = ("drawbar_pull_min",)
+CHANCE_LOWER = ("drawbar_pull_min", "gradeability")
 VARIABLES = ("diameter", "width", "lam")
 VARIABLE_UNITS = {"diameter": "m", "width": "m", "lam": "-"}
 SOIL_PRESETS = {"JLU-M-1": JLU_M1}
@@ -128,14 +137,16 @@ class Problem:
         pareto: for a mission, the two objectives of a Pareto front (`design.pareto`) and its
             number of points, or None.
         uncertainty: an `Uncertainty` (soil and load samples; `design.uncertainty`) or None. With it
-            the objective is `statistic` over the samples and `chance` may hold chance limits;
-            single-point problems only (a mission with uncertainty is not supported yet).
+            the objective is `statistic` over the samples and `chance` may hold chance limits. In a
+            mission a load cov scales the vehicle's mass (W_i / W = m_i / m: payload uncertainty).
         statistic: "mean", "quantile" or "cvar" of the objective over the samples (`STATISTICS`).
         level: tail probability beta in (0, 1) of "quantile" and "cvar": the lower tail of the
             maximised objective (q_beta, the value exceeded with probability 1 - beta).
-        chance: {name: (value, probability)} for names in `CHANCE_LIMITS`: P(X > value) <=
-            probability (value SI, > 0), for drawbar_pull_min P(DP < value) <= probability (value N,
-            any sign); probability in (0, 1). Their limit names are `chance_name(name)`.
+        chance: {name: (value, probability)} for names in `chance_kinds` (`CHANCE_LIMITS`, or
+            `MISSION_CHANCE_LIMITS` for a mission): P(X > value) <= probability (value SI, > 0); for
+            drawbar_pull_min P(DP < value) <= probability (value N, any sign), for gradeability
+            P(alpha_max < value) <= probability (value rad in (0, 45 deg]); probability in (0, 1).
+            Their limit names are `chance_name(name)`.
     """
 
     soil: Soil
@@ -212,12 +223,17 @@ class Problem:
         return LIMITS + (MISSION_LIMITS if self.mission is not None else ())
 
     @property
+    def chance_kinds(self) -> tuple[str, ...]:
+        """The quantities this kind of problem accepts in `chance` (`CHANCE_LIMITS` or `MISSION_CHANCE_LIMITS`)."""
+        return MISSION_CHANCE_LIMITS if self.mission is not None else CHANCE_LIMITS
+
+    @property
     def limit_names(self) -> tuple[str, ...]:
         """Every named limit, in the order of the optimiser's limit vector: `limit_kinds`, then
         (for a mission) `slip_limit[<condition>]` for each condition (always enforced), then (with
-        uncertainty) `chance[<quantity>]` for each of `CHANCE_LIMITS`."""
+        uncertainty) `chance[<quantity>]` for each of `chance_kinds`."""
         names = self.limit_kinds + (self.mission.limit_names if self.mission is not None else ())
-        return names + (tuple(chance_name(k) for k in CHANCE_LIMITS) if self.uncertainty is not None else ())
+        return names + (tuple(chance_name(k) for k in self.chance_kinds) if self.uncertainty is not None else ())
 
     def limit_value(self, name: str) -> float:
         """The value of a named limit (SI), or None when the problem does not set it."""
@@ -238,7 +254,8 @@ class Problem:
         "E(drawbar_pull)"; the objective's name for a problem without uncertainty."""
         if self.uncertainty is None:
             return self.objective
-        prefix = {"mean": "E", "quantile": f"q{self.level:g}", "cvar": f"CVaR{self.level:g}"}[self.statistic]
+        probability = self.level if self.sense > 0 else 1.0 - self.level    # the bad tail's quantile
+        prefix = {"mean": "E", "quantile": f"q{probability:g}", "cvar": f"CVaR{self.level:g}"}[self.statistic]
         return f"{prefix}({self.objective})"
 
     @property
@@ -288,9 +305,12 @@ class Problem:
 
 
 def exceedance_words(kind: str, value: float) -> str:
-    """The event of violating a limit of a `CHANCE_LIMITS` kind: "P(sinkage > 0.045 m)", "P(drawbar_pull < 0 N)"."""
-    quantity, sign = ("drawbar_pull", "<") if kind in CHANCE_LOWER else (kind, ">")
-    return f"P({quantity} {sign} {value:g} {LIMIT_UNITS[kind]})"
+    """The event of violating a chance limit of one kind (value SI; shown in `DISPLAY_UNITS`):
+    "P(sinkage > 0.045 m)", "P(drawbar_pull < 0 N)", "P(gradeability < 25 deg)"."""
+    quantity = "drawbar_pull" if kind == "drawbar_pull_min" else kind
+    sign = "<" if kind in CHANCE_LOWER else ">"
+    unit, factor = DISPLAY_UNITS.get(kind, (LIMIT_UNITS[kind], 1.0))
+    return f"P({quantity} {sign} {value * factor:.6g} {unit})"
 
 
 def chance_words(kind: str, value: float, probability: float) -> str:
@@ -306,7 +326,8 @@ def _describe_robust(problem: "Problem") -> list[str]:
                 if u.correlation else "") + ")",
              f"samples  {u.samples} for the design (seed {u.seed}), {u.verification_samples} fresh ones to verify it",
              f"statistic {problem.statistic_label}"
-             + ("" if problem.statistic == "mean" else f" (lower tail, level {problem.level:g})")]
+             + ("" if problem.statistic == "mean"
+                else f" ({'lower' if problem.sense > 0 else 'upper'} tail, level {problem.level:g})")]
     for kind, (value, probability) in problem.chance.items():
         lines.append(f"chance   {chance_words(kind, value, probability)}")
     return lines
@@ -330,17 +351,22 @@ def _check_robust(where: str, problem: "Problem") -> None:
         return
     if not isinstance(problem.uncertainty, Uncertainty):
         raise ProblemError(f"{where}: uncertainty must be a flexwheel_jax.design.uncertainty.Uncertainty")
-    if problem.mission is not None:
-        raise ProblemError(f"{where}: [uncertainty] with [vehicle]: robust mission problems are not supported "
-                           "yet; give a single-point problem ([load]) or drop [uncertainty]")
+    if problem.pareto is not None:
+        raise ProblemError(f"{where}: [pareto] with [uncertainty]: robust Pareto fronts are not supported; "
+                           "drop [pareto] (or trace the nominal front without [uncertainty])")
+    kinds = problem.chance_kinds
     chance = {}
     for name, entry in problem.chance.items():
-        if name not in CHANCE_LIMITS:
-            raise ProblemError(f"{where}: unknown chance limit {name!r}; allowed: {', '.join(CHANCE_LIMITS)}")
+        if name not in kinds:
+            kind = "a mission" if problem.mission is not None else "a single-point problem"
+            raise ProblemError(f"{where}: unknown chance limit {name!r} for {kind}; allowed: {', '.join(kinds)}")
         value, probability = (float(v) for v in entry)
-        if not math.isfinite(value) or (name not in CHANCE_LOWER and value <= 0):
+        if not math.isfinite(value) or (name != "drawbar_pull_min" and value <= 0):
             raise ProblemError(f"{where}: chance limit {name} value = {value:g} must be a "
-                               f"{'finite' if name in CHANCE_LOWER else 'positive'} number ({LIMIT_UNITS[name]})")
+                               f"{'finite' if name == 'drawbar_pull_min' else 'positive'} number ({LIMIT_UNITS[name]})")
+        if name == "gradeability" and value > math.radians(45.0):
+            raise ProblemError(f"{where}: chance limit gradeability value = {value:g} rad is above 45 deg, the "
+                               "steepest slope the gradeability search covers")
         if not 0.0 < probability < 1.0:
             raise ProblemError(f"{where}: chance limit {name} probability = {probability:g} is outside (0, 1)")
         u = problem.uncertainty
@@ -349,7 +375,7 @@ def _check_robust(where: str, problem: "Problem") -> None:
                                f"{u.confidence:g} on {u.samples} samples leaves nothing to enforce (p - z sqrt(p (1 - p)"
                                " / n) <= 0): raise [uncertainty] samples or lower confidence")
         chance[name] = (value, probability)
-    object.__setattr__(problem, "chance", {k: chance[k] for k in CHANCE_LIMITS if k in chance})
+    object.__setattr__(problem, "chance", {k: chance[k] for k in kinds if k in chance})
 
 
 def _describe_mission(problem: "Problem") -> list[str]:
@@ -432,10 +458,6 @@ def problem_from_dict(data: Mapping[str, Any], source: str = "<problem>", name: 
     model = _read_model(reader, dict(top.get("model", {})), wheel_table, objective_table)
     wheel = _read_wheel(reader, wheel_table, model)
     mission = None
-    if "vehicle" in top and uncertainty is not None:
-        raise ProblemError(f"{source}: [uncertainty] with [vehicle]: robust mission problems are not supported "
-                           "yet; give a single-point problem ([load]) or drop [uncertainty]")
-    statistic = dict(statistic="mean", level=0.1)
     if "vehicle" in top:
         if "load" in top:
             raise ProblemError(f"{source}: give either [load] (a single-point problem) or [vehicle] and "
@@ -444,6 +466,7 @@ def problem_from_dict(data: Mapping[str, Any], source: str = "<problem>", name: 
         load = mission.level_load(float(soil.gravity))
         load_note = f"level ground: {float(mission.vehicle.mass):g} kg x {float(soil.gravity):g} m/s^2 / " \
                     f"{mission.vehicle.wheel_count} wheels; each condition sets its own"
+        statistic = _read_statistic(reader, objective_table, uncertainty is not None)
         objective, slips = _read_mission_objective(reader, objective_table), (0.2,)
     else:
         for section in ("conditions", "pareto"):
@@ -626,32 +649,38 @@ def _read_limits(reader: _Reader, table: dict, mission: bool = False,
                  uncertain: bool = False) -> tuple[dict[str, float], dict[str, tuple[float, float]]]:
     """[limits]: (plain limits, chance limits). Plain numbers are SI values, except gradeability (deg)
     and mission_energy (Wh/km), converted here; an inline table { value, probability } is a chance
-    limit (needs [uncertainty]; sinkage, torque, deformation, drawbar_pull_min)."""
+    limit (needs [uncertainty]; sinkage, torque, deformation and drawbar_pull_min, or in a mission
+    sinkage, torque, deformation, gradeability and mission_energy)."""
     allowed = LIMITS + (MISSION_LIMITS if mission else ()) + (("drawbar_pull_min",) if not mission else ())
     for key in MISSION_LIMITS:
         if key in table and not mission:
             reader.fail("limits", key, "is a mission limit: it needs [vehicle] and [[conditions]]")
+    if mission and "drawbar_pull_min" in table:
+        reader.fail("limits", "drawbar_pull_min", "is a single-point limit: in a mission each condition's drawbar "
+                    "pull is the pull it requires; limit its operating slip (slip_limit) or the gradeability instead")
     reader.unknown("limits", table, allowed)
     limits, chance = {}, {}
     for key, value in table.items():
         unit, factor = DISPLAY_UNITS.get(key, (LIMIT_UNITS[key], 1.0))
         if isinstance(value, Mapping) or key == "drawbar_pull_min":
-            chance[key] = _read_chance(reader, key, value, uncertain)
+            chance[key] = _read_chance(reader, key, value, uncertain, mission)
             continue
         high = 45.0 if key == "gradeability" else None
         limits[key] = reader.number("limits", key, value, low=0.0, low_inclusive=False, high=high, unit=unit) / factor
     return limits, chance
 
 
-def _read_chance(reader: _Reader, key: str, value, uncertain: bool) -> tuple[float, float]:
-    """One chance limit { value = L, probability = p } of [limits] (L SI, p in (0, 1))."""
+def _read_chance(reader: _Reader, key: str, value, uncertain: bool, mission: bool = False) -> tuple[float, float]:
+    """One chance limit { value = L, probability = p } of [limits] (L in TOML units, returned SI; p in (0, 1))."""
     form = "{ value = ..., probability = ... }"
     if not isinstance(value, Mapping):
         reader.fail("limits", key, f"expected a chance limit {form} (P(drawbar pull < value) <= probability), "
                     f"got {value!r}")
-    if key not in CHANCE_LIMITS:
-        reader.fail("limits", key, f"takes a plain number: {key} does not depend on the soil "
-                    f"(chance limits: {', '.join(CHANCE_LIMITS)})")
+    kinds = MISSION_CHANCE_LIMITS if mission else CHANCE_LIMITS
+    if key not in kinds:
+        reason = (f"{key} does not depend on the soil" if key == "wheel_mass"
+                  else f"{key} is not a chance limit of {'a mission' if mission else 'a single-point problem'}")
+        reader.fail("limits", key, f"takes a plain number: {reason} (chance limits: {', '.join(kinds)})")
     if not uncertain:
         reader.fail("limits", key, f"a chance limit {form} needs an [uncertainty] section; give a number for "
                     "a limit at the nominal soil")
@@ -661,11 +690,13 @@ def _read_chance(reader: _Reader, key: str, value, uncertain: bool) -> tuple[flo
     for field in ("value", "probability"):
         if field not in value:
             reader.fail("limits", f"{key}.{field}", f"missing; a chance limit is {form}")
-    unit = LIMIT_UNITS[key]
-    if key in CHANCE_LOWER:
+    unit, factor = DISPLAY_UNITS.get(key, (LIMIT_UNITS[key], 1.0))
+    if key == "drawbar_pull_min":
         limit = reader.number("limits", f"{key}.value", value["value"], unit=unit)
     else:
-        limit = reader.number("limits", f"{key}.value", value["value"], low=0.0, low_inclusive=False, unit=unit)
+        high = 45.0 if key == "gradeability" else None
+        limit = reader.number("limits", f"{key}.value", value["value"], low=0.0, low_inclusive=False, high=high,
+                              unit=unit) / factor
     probability = reader.number("limits", f"{key}.probability", value["probability"], low=0.0,
                                 low_inclusive=False, high=1.0, high_inclusive=False, unit="-")
     return limit, probability

@@ -32,7 +32,7 @@ from typing import Any, Optional, Union
 import numpy as np
 
 from .mission import wh_per_km
-from .problem import (CHANCE_LIMITS, DISPLAY_UNITS, LIMIT_UNITS, LOWER_LIMITS, OBJECTIVE_UNITS, VARIABLE_UNITS,
+from .problem import (DISPLAY_UNITS, LIMIT_UNITS, LOWER_LIMITS, OBJECTIVE_UNITS, VARIABLE_UNITS,
                       VARIABLES, Problem, chance_name, chance_words, exceedance_words, limit_kind)
 
 __all__ = ["DesignResult", "limit_multipliers", "bound_multipliers", "multiplier_sentences", "display_objective",
@@ -272,13 +272,16 @@ class DesignResult:
     def _quantity_rows(self) -> list[tuple[str, float, str]]:
         """(name, value, unit) of the quantity table: single-point or mission quantities."""
         p = self.problem
+        rows = []
         if p is not None and p.uncertainty is not None:
             rows = [(p.statistic_label, self.objective, self.objective_unit)]
-            rows += [(n, info["value"], info["unit"]) for n, info in self.limits.items() if n.startswith("chance[")]
+            for name, info in self.limits.items():
+                if name.startswith("chance["):
+                    unit, factor = DISPLAY_UNITS.get(limit_kind(name), (info["unit"], 1.0))
+                    rows.append((name, info["value"] * factor, unit))
+        if p is None or p.mission is None:
             return rows + self._single_point_rows()
-        if self.problem is None or self.problem.mission is None:
-            return self._single_point_rows()
-        rows = [("mission_energy", self.mission_energy, "Wh/km"), ("total_wheel_mass", self.total_wheel_mass, "kg"),
+        rows += [("mission_energy", self.mission_energy, "Wh/km"), ("total_wheel_mass", self.total_wheel_mass, "kg"),
                 ("gradeability", self.gradeability, "deg"), ("wheel_mass", self.wheel_mass, "kg"),
                 ("sinkage", self.sinkage, "m"), ("deformation", self.deformation, "m"),
                 ("torque", self.torque, "N·m")]
@@ -348,9 +351,12 @@ def display_objective(problem: Problem, value: float) -> tuple[float, str]:
 def limit_quantity(problem: Problem, name: str, limit: float, excess: float) -> float:
     """The limited quantity from its row's excess g: L (1 + g) for the ratio rows g = c/L - 1; the limit
     itself for the smooth rows (gradeability, slip limits: g is not a ratio of the quantity there).
-    Chance rows: the smoothed quantile, L (1 + g) (upper), L - g W for drawbar pull (W the nominal load)."""
+    Chance rows: the smoothed quantile, L (1 + g) (upper), L - g W for drawbar pull (W the nominal load),
+    L (1 - g) for gradeability."""
     if name == chance_name("drawbar_pull_min"):
         return limit - excess * problem.load
+    if name == chance_name("gradeability"):
+        return limit * (1.0 - excess)
     if name in LOWER_LIMITS or name.startswith("slip_limit["):
         return limit
     return limit * (1.0 + excess)
@@ -435,7 +441,7 @@ def robust_fields(problem: Problem, q: dict) -> dict:
     if problem.uncertainty is None:
         return {}
     chance = {}
-    for k, kind in enumerate(CHANCE_LIMITS):
+    for k, kind in enumerate(problem.chance_kinds):
         if kind in problem.chance:
             value, probability = problem.chance[kind]
             chance[chance_name(kind)] = dict(limit=value, probability=probability, unit=LIMIT_UNITS[kind],
@@ -450,10 +456,17 @@ def robust_fields(problem: Problem, q: dict) -> dict:
                                     invalid_fraction=float(q["sample_invalid_fraction"]), chance=chance))
 
 
-def _cell(interval: Optional[dict], digits: int = 5) -> str:
+def _cell(interval: Optional[dict], digits: int = 5, factor: float = 1.0) -> str:
+    """"estimate [lower, upper]" of an interval (SI), times `factor` (to display units)."""
     if interval is None:
         return ""
-    return f"{interval['estimate']:.{digits}g} [{interval['lower']:.{digits}g}, {interval['upper']:.{digits}g}]"
+    e, lo, hi = (interval[k] * factor for k in ("estimate", "lower", "upper"))
+    return f"{e:.{digits}g} [{lo:.{digits}g}, {hi:.{digits}g}]"
+
+
+def _display(name: str) -> tuple[str, float]:
+    """(unit, factor from SI) of a reported quantity: `DISPLAY_UNITS` (Wh/km, deg), else SI."""
+    return DISPLAY_UNITS.get(name, (OBJECTIVE_UNITS.get(name, LIMIT_UNITS.get(name, "N")), 1.0))
 
 
 def _probability_cell(check: Optional[dict]) -> str:
@@ -476,21 +489,25 @@ def _tail_label(problem: Problem, name: str, tail: str) -> str:
 def robust_rows(robust: dict, problem: Problem) -> list[tuple[str, str, str, str]]:
     """(quantity, unit, robust design, nominal design) rows of the verification comparison."""
     designs = [robust["robust"], robust["nominal"]]
-    unit = OBJECTIVE_UNITS[problem.objective]
-    rows = [(problem.statistic_label, unit) + tuple(_cell(d["objective"]["statistic"]) for d in designs)]
+    unit, factor = _display(problem.objective)
+    rows = [(problem.statistic_label, unit) + tuple(_cell(d["objective"]["statistic"], factor=factor) for d in designs)]
     if problem.statistic != "mean":
-        rows.append((f"E({problem.objective})", unit) + tuple(_cell(d["objective"]["mean"]) for d in designs))
+        rows.append((f"E({problem.objective})", unit)
+                    + tuple(_cell(d["objective"]["mean"], factor=factor) for d in designs))
     for name, info in designs[0]["quantities"].items():
         if name == problem.objective:
             continue
-        quantity_unit = LIMIT_UNITS.get(name, "N")
-        rows.append((f"E({name})", quantity_unit) + tuple(_cell(d["quantities"][name]["mean"]) for d in designs))
-        rows.append((_tail_label(problem, name, info["tail"]), quantity_unit)
-                    + tuple(_cell(d["quantities"][name]["statistic"]) for d in designs))
+        unit, factor = _display(name)
+        rows.append((f"E({name})", unit) + tuple(_cell(d["quantities"][name]["mean"], factor=factor) for d in designs))
+        rows.append((_tail_label(problem, name, info["tail"]), unit)
+                    + tuple(_cell(d["quantities"][name]["statistic"], factor=factor) for d in designs))
     for name, check in designs[0]["limits"].items():
         kind = limit_kind(name)
-        words = (chance_words(kind, check["limit"], check["probability"]) if check["probability"] is not None
-                 else exceedance_words(kind, check["limit"]))
+        if kind == "slip_limit":
+            words = f"P(operating_slip[{name[len('slip_limit['):-1]}] > {check['limit']:g})"
+        else:
+            words = (chance_words(kind, check["limit"], check["probability"]) if check["probability"] is not None
+                     else exceedance_words(kind, check["limit"]))
         rows.append((words, "-") + tuple(_probability_cell(d["limits"].get(name)) for d in designs))
     rows.append(("invalid samples", "-") + tuple(f"{d['invalid']} of {d['samples']}" for d in designs))
     return rows
@@ -503,14 +520,16 @@ def robust_lines(robust: dict, problem: Optional[Problem]) -> list[str]:
         return []
     u = problem.uncertainty
     d = robust["design_samples"]
+    unit, factor = _display(problem.objective)
     lines = [f"soil uncertainty: {d['samples']} design samples (seed {d['seed']}): {robust['label']} = "
-             f"{d[robust['statistic']]:.6g} (smoothed), mean {d['mean']:.6g}; invalid samples "
-             f"{100 * d['invalid_fraction']:.2f} %"]
+             f"{d[robust['statistic']] * factor:.6g} {unit} (smoothed), mean {d['mean'] * factor:.6g} {unit}; "
+             f"invalid samples {100 * d['invalid_fraction']:.2f} %"]
     for name, c in d["chance"].items():
         backed_off = (f" (enforced at {c['design_probability']:.4g}, confidence {u.confidence:g})"
                       if u.confidence is not None else "")
+        unit, factor = _display(limit_kind(name))
         lines.append(f"  {chance_words(limit_kind(name), c['limit'], c['probability'])}{backed_off}: smoothed "
-                     f"quantile {c['smoothed_quantile']:.5g} {c['unit']}, exceedance on the design samples "
+                     f"quantile {c['smoothed_quantile'] * factor:.5g} {unit}, exceedance on the design samples "
                      f"{c['exceedance_fraction']:.4f}")
     if "robust" not in robust:
         if robust.get("verification"):

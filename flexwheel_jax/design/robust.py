@@ -16,10 +16,19 @@ Objective (maximised o; y = -o is the quantity whose upper tail is bad; `statist
                variable t minimised exactly (a 1-D root) at every evaluation; by Danskin's
                theorem the gradient is the RU function's at fixed t* (`statistics.smoothed_cvar`)
 
-Chance rows (`Problem.chance`; upper kinds, and the lower drawbar-pull kind mirrored):
+A mission problem (`Problem.mission`) evaluates `mission.mission_quantities` on every sample
+instead (a load cov scales the vehicle mass, m_i = m W_i / W), with the per-sample objective
+o_i = mission energy, total wheel mass or gradeability, and
+
+    X_i   sinkage_i, torque_i, deformation_i (largest over the conditions), mission_energy_i,
+          gradeability_i (alpha_max at i_g)
+
+Chance rows (`Problem.chance`, kinds `Problem.chance_kinds`; upper kinds, and the lower kinds
+drawbar pull and gradeability mirrored):
 
     P(X > L) <= p   <=>  q_h,p(X) <= L:       g = q_h,p(X) / L - 1
     P(DP < L) <= p  <=>  q_h,p(-DP) <= -L:    g = (L - q_h,p^lower(DP)) / W     (W the nominal load)
+    P(alpha_max < L) <= p:                    g = (L - q_h,p^lower(alpha_max)) / L
 
 With `Uncertainty.confidence` = c each chance limit is enforced on the samples at the backed-off
 p' = `Uncertainty.design_probability`(p) = p - Phi^-1(c) sqrt(p (1 - p) / n), so that the design-sample
@@ -44,11 +53,12 @@ import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float
 
 from ..params import Soil
-from .problem import CHANCE_LIMITS, CHANCE_LOWER, STATISTICS, Problem
+from .problem import CHANCE_LOWER, STATISTICS, Problem
 from .statistics import silverman_bandwidth, smoothed_cvar, smoothed_quantile
 from .uncertainty import draw_samples
 
-__all__ = ["SampleData", "MIN_VALID_FRACTION", "sample_data", "sample_values", "robust_functions"]
+__all__ = ["SampleData", "MIN_VALID_FRACTION", "sample_data", "sample_values", "mission_sample_values",
+           "robust_functions"]
 
 #: Fewer valid samples than this fraction make the design invalid (its statistics would be
 #: made mostly of the placeholders of invalid samples).
@@ -67,14 +77,14 @@ class SampleData:
         loads: n wheel loads (N).
         statistic_weights: one-hot over `STATISTICS` (mean, quantile, cvar).
         level: beta, the tail probability of the objective's quantile or CVaR (-).
-        probabilities: p of each of `CHANCE_LIMITS` (0.5 where not set; the row is masked).
+        probabilities: p of each of `Problem.chance_kinds` (0.5 where not set; the row is masked).
     """
 
     soils: Soil
     loads: Float[Array, " n"]
     statistic_weights: Float[Array, "3"]
     level: Float[Array, ""]
-    probabilities: Float[Array, "4"]
+    probabilities: Float[Array, " kinds"]
 
 
 def sample_data(problem: Problem, arr) -> SampleData:
@@ -82,7 +92,7 @@ def sample_data(problem: Problem, arr) -> SampleData:
     u = problem.uncertainty
     soils, loads = draw_samples(u, problem.soil, problem.load)
     probabilities = [u.design_probability(problem.chance[k][1]) if k in problem.chance else 0.5
-                     for k in CHANCE_LIMITS]
+                     for k in problem.chance_kinds]
     return SampleData(soils=jax.tree_util.tree_map(arr, soils), loads=arr(loads),
                       statistic_weights=arr([float(s == problem.statistic) for s in STATISTICS]),
                       level=arr(problem.level), probabilities=arr(probabilities))
@@ -95,6 +105,15 @@ def sample_values(per_sample: dict[str, Array]) -> dict[str, Array]:
                 torque=jnp.max(per_sample["torque_per_slip"], axis=-1),
                 deformation=per_sample["deformation"],
                 drawbar_pull_min=jnp.min(per_sample["drawbar_pull_per_slip"], axis=-1))
+
+
+def mission_sample_values(per_sample: dict[str, Array]) -> dict[str, Array]:
+    """The limited quantities of each sample from vmapped `mission_quantities` (SI units, shape (n,)):
+    sinkage, torque and deformation (largest over the conditions), mission_energy, gradeability."""
+    return dict(sinkage=jnp.max(per_sample["condition_sinkage"], axis=-1),
+                torque=jnp.max(per_sample["condition_torque"], axis=-1),
+                deformation=jnp.max(per_sample["condition_deformation"], axis=-1),
+                mission_energy=per_sample["mission_energy"], gradeability=per_sample["gradeability"])
 
 
 def _upper_tail(x: Float[Array, " n"], valid: Bool[Array, " n"], threshold) -> tuple[Array, Array]:
@@ -115,18 +134,21 @@ def _worst_filled(y: Float[Array, " n"], valid: Bool[Array, " n"]) -> tuple[Arra
     return y, silverman_bandwidth(y, valid)
 
 
-def robust_functions(per_sample: dict[str, Array], objective: Float[Array, " n"], samples: SampleData,
-                     limits: Float[Array, "4"], load: Float[Array, ""], sense) -> tuple[Array, Array, dict]:
+def robust_functions(values: dict[str, Array], valid, objective: Float[Array, " n"], samples: SampleData,
+                     limits: Float[Array, " kinds"], kinds: tuple[str, ...], load: Float[Array, ""],
+                     sense) -> tuple[Array, Array, dict]:
     """(statistic, chance rows g, quantities) of one design from its per-sample quantities.
 
     Args:
-        per_sample: `design_quantities` vmapped over the samples (arrays with a leading n).
+        values: the limited quantity of each chance kind per sample (`sample_values` or
+            `mission_sample_values`, SI, shape (n,) each). valid: per-sample validity (n,).
         objective: the per-sample objective o_i (objective units).
-        samples: the `SampleData`. limits: values of the chance limits (SI, `CHANCE_LIMITS` order).
+        samples: the `SampleData`. limits: values of the chance limits (SI, `kinds` order).
+        kinds: the chance kinds (`Problem.chance_kinds`, static).
         load: the nominal wheel load W (N), the scale of the drawbar-pull row. sense: +1 maximised.
 
     Returns:
-        The objective statistic (objective units), the 4 raw chance rows (masked by the caller),
+        The objective statistic (objective units), one raw chance row per kind (masked by the caller),
         and `sample_*` / `chance_*` quantities for the report: the mean, smoothed quantile and
         smoothed CVaR of the objective, the invalid fraction, each chance kind's smoothed
         quantile q_h,p (SI) and its exact exceedance fraction on the samples (invalid counted).
@@ -134,10 +156,8 @@ def robust_functions(per_sample: dict[str, Array], objective: Float[Array, " n"]
     The five upper-tail quantiles (the objective's at beta, each chance kind's at its p) are one
     vmapped root solve; the CVaR reuses the objective's (its RU minimiser t*).
     """
-    valid = per_sample["valid"]
-    values = sample_values(per_sample)
-    signs = jnp.array([-1.0 if kind in CHANCE_LOWER else 1.0 for kind in CHANCE_LIMITS], limits.dtype)
-    tails = [_upper_tail(signs[k] * values[kind], valid, signs[k] * limits[k]) for k, kind in enumerate(CHANCE_LIMITS)]
+    signs = jnp.array([-1.0 if kind in CHANCE_LOWER else 1.0 for kind in kinds], limits.dtype)
+    tails = [_upper_tail(signs[k] * values[kind], valid, signs[k] * limits[k]) for k, kind in enumerate(kinds)]
     y, h = _worst_filled(-sense * objective, valid)
     ys = jnp.stack([y] + [t[0] for t in tails])
     bandwidths = jnp.stack([h] + [t[1] for t in tails])
@@ -147,7 +167,8 @@ def robust_functions(per_sample: dict[str, Array], objective: Float[Array, " n"]
     quantile = -sense * q[0]
     cvar = -sense * smoothed_cvar(y, samples.level, "upper", bandwidth=h, quantile=q[0])
     statistic = jnp.dot(samples.statistic_weights, jnp.stack([mean, quantile, cvar]))
-    rows = jnp.where(signs > 0, (q[1:] - limits) / limits, (limits + q[1:]) / load)
+    lower_scale = jnp.stack([load if kind == "drawbar_pull_min" else limits[k] for k, kind in enumerate(kinds)])
+    rows = jnp.where(signs > 0, (q[1:] - limits) / limits, (limits + q[1:]) / lower_scale)
     fractions = jnp.mean((ys[1:] > (signs * limits)[:, None]).astype(y.dtype), axis=1)
     fraction_valid = jnp.mean(valid.astype(y.dtype))
     return statistic, rows, dict(

@@ -20,8 +20,14 @@ same rule as the optimisation); their count is reported. A chance limit P <= p
     not shown   the estimate is <= p but the interval reaches above p (more samples would decide)
     violated    the estimate is > p
 
+A mission problem is verified the same way on its mission quantities (`MISSION_QUANTITIES`:
+mission energy, gradeability, and sinkage, torque, deformation as the largest over the
+conditions); its plain limits are checked on the uncertain soil too, each condition's slip
+limit as P(i*_c > L_c) (the smooth row DP(L_c; W_c) < F_c of `design.mission`).
+
 The per-sample outputs come from one jitted function vmapped over chunks of `CHUNK` samples
-(the last chunk padded), the same `evaluate.design_quantities` the optimiser differentiates.
+(the last chunk padded), the same `evaluate.design_quantities` (or `mission_design_quantities`)
+the optimiser differentiates.
 """
 
 from __future__ import annotations
@@ -34,51 +40,77 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..quadrature import DEFAULT_NODES
-from .evaluate import ModelConfig, prepare, sample_quantities
-from .problem import CHANCE_LIMITS, CHANCE_LOWER, LIMIT_UNITS, Problem, chance_name
-from .robust import sample_values
+from .evaluate import ModelConfig, mission_sample_quantities, prepare, sample_quantities
+from .problem import CHANCE_LOWER, LIMIT_UNITS, Problem, chance_name
+from .robust import mission_sample_values, sample_values
 from .statistics import cvar_interval, mean_interval, probability_interval, quantile_interval
 from .uncertainty import VERIFICATION_SEED_OFFSET, verification_samples
 
-__all__ = ["CHUNK", "QUANTITIES", "nominal_problem", "sample_outputs", "design_statistics", "verify"]
+__all__ = ["CHUNK", "MISSION_CHUNK", "QUANTITIES", "MISSION_QUANTITIES", "nominal_problem", "sample_outputs", "design_statistics",
+           "verify"]
 
-#: Samples per call of the compiled verification function.
+#: Samples per call of the compiled verification function (single-point problems).
 CHUNK = 8192
+#: The same for a mission: its vehicle roots are vmapped while loops, which run in cache for a few
+#: hundred lanes and 6x slower per sample at 8192 (2-core machine: 370 us/sample at 128, 420 at
+#: 512, 2360 at 8192).
+MISSION_CHUNK = 256
 #: Per-sample quantities reported, with the tail that is bad for each (lower for drawbar pull).
 QUANTITIES = {"drawbar_pull": "lower", "sinkage": "upper", "torque": "upper", "deformation": "upper"}
+#: The same for a mission (sinkage, torque, deformation: the largest over the conditions).
+MISSION_QUANTITIES = {"mission_energy": "upper", "gradeability": "lower", "sinkage": "upper", "torque": "upper",
+                      "deformation": "upper"}
 _KERNELS: dict[Any, Callable] = {}
 
 
 def nominal_problem(problem: Problem) -> Problem:
-    """The same problem without uncertainty: mean statistic, and each upper chance limit as a plain
-    limit at the nominal soil (unless a plain one is set); a drawbar-pull chance limit has no nominal row."""
+    """The same problem without uncertainty: mean statistic, and each chance limit as a plain limit
+    at the nominal soil (unless a plain one is set); a drawbar-pull chance limit has no nominal row."""
     limits = dict(problem.limits)
     for kind, (value, _) in problem.chance.items():
-        if kind not in CHANCE_LOWER:
+        if kind in problem.limit_kinds:
             limits.setdefault(kind, value)
     return problem.replace(uncertainty=None, statistic="mean", chance={}, limits=limits,
                            name=f"{problem.name}_nominal")
 
 
-def _kernel(config: ModelConfig) -> Callable:
-    if config not in _KERNELS:
+def _single_point_outputs(x, data, config, soils, loads):
+    q = sample_quantities(x, data, config, soils, loads)
+    return dict(sample_values(q), objective=q["objective"], drawbar_pull=q["drawbar_pull"]), q
+
+
+def _mission_outputs(x, data, config, soils, loads):
+    """Per-sample mission outputs, the vehicle mass scaled by W_i / W; slip_excess (n, conditions) is
+    each condition's slip-limit row (> 0: the operating slip exceeds the limit)."""
+    q = mission_sample_quantities(x, data, config, soils, data.mission.vehicle.mass * loads / data.load)
+    count = data.mission.slopes.shape[0]
+    slip_rows = q["rows"][:, -count:]          # `mission_rows` order: the slip-limit rows come last
+    return dict(mission_sample_values(q), objective=q["objective"], slip_excess=slip_rows), q
+
+
+def _kernel(config: ModelConfig, mission: bool) -> Callable:
+    key = (config, mission)
+    if key not in _KERNELS:
+        per_sample = _mission_outputs if mission else _single_point_outputs
+
         def outputs(x, data, soils, loads):
-            q = sample_quantities(x, data, config, soils, loads)
-            values = sample_values(q)
-            finite = jnp.isfinite(q["objective"]) & jnp.all(jnp.stack([jnp.isfinite(v) for v in values.values()]), 0)
-            return dict(values, objective=q["objective"], drawbar_pull=q["drawbar_pull"], valid=q["valid"] & finite,
-                        status=q["status"])
-        _KERNELS[config] = jax.jit(outputs)
-    return _KERNELS[config]
+            values, q = per_sample(x, data, config, soils, loads)
+            finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(v).reshape(v.shape[0], -1), axis=1)
+                                        for v in values.values()]), 0)
+            return dict(values, valid=q["valid"] & finite, status=q["status"])
+        _KERNELS[key] = jax.jit(outputs)
+    return _KERNELS[key]
 
 
 def sample_outputs(problem: Problem, design, soils, loads, nodes: int = DEFAULT_NODES,
-                   chunk: int = CHUNK) -> dict[str, np.ndarray]:
+                   chunk: Optional[int] = None) -> dict[str, np.ndarray]:
     """Per-sample outputs of one design (D m, B m, lam -) on the given soil samples (numpy, shape (N,)):
     objective, drawbar_pull (mean over the slips), sinkage, torque (largest over the slips), deformation,
-    drawbar_pull_min (smallest over the slips), valid, status."""
+    drawbar_pull_min (smallest over the slips), valid, status; for a mission objective, mission_energy,
+    gradeability, sinkage, torque, deformation (largest over the conditions), slip_excess (N, conditions)."""
     data, config = prepare(problem.replace(uncertainty=None, statistic="mean", chance={}), nodes=nodes)
-    kernel = _kernel(config)
+    kernel = _kernel(config, problem.mission is not None)
+    chunk = chunk or (CHUNK if problem.mission is None else MISSION_CHUNK)
     x = jnp.asarray(np.asarray(design, float), data.lower.dtype)
     soils, loads = jax.tree_util.tree_map(np.asarray, (soils, loads))
     count = int(loads.shape[0])
@@ -123,7 +155,15 @@ def limit_checks(problem: Problem, outputs: dict[str, np.ndarray]) -> dict[str, 
     valid = outputs["valid"]
     n = valid.size
     checks = {}
-    for kind in CHANCE_LIMITS:
+
+    def check(name, hit, limit, unit, probability=None):
+        count = int(np.count_nonzero(hit | ~valid))
+        interval = _interval(probability_interval(count, n))
+        checks[name] = dict(limit=float(limit), unit=unit, probability=probability, violations=count,
+                            violation_probability=interval,
+                            verdict=None if probability is None else _verdict(interval, probability))
+
+    for kind in problem.chance_kinds:
         entries = []
         if kind in problem.limits:
             entries.append((kind, problem.limits[kind], None))
@@ -131,11 +171,10 @@ def limit_checks(problem: Problem, outputs: dict[str, np.ndarray]) -> dict[str, 
             entries.append((chance_name(kind),) + tuple(problem.chance[kind]))
         for name, limit, probability in entries:
             hit = outputs[kind] < limit if kind in CHANCE_LOWER else outputs[kind] > limit
-            count = int(np.count_nonzero(hit | ~valid))
-            interval = _interval(probability_interval(count, n))
-            checks[name] = dict(limit=float(limit), unit=LIMIT_UNITS[kind], probability=probability,
-                                violations=count, violation_probability=interval,
-                                verdict=None if probability is None else _verdict(interval, probability))
+            check(name, hit, limit, LIMIT_UNITS[kind], probability)
+    if problem.mission is not None:
+        for k, (name, condition) in enumerate(zip(problem.mission.limit_names, problem.mission.conditions)):
+            check(name, outputs["slip_excess"][:, k] > 0.0, condition.slip_limit, LIMIT_UNITS["slip_limit"])
     return checks
 
 
@@ -145,7 +184,7 @@ def design_statistics(problem: Problem, outputs: dict[str, np.ndarray]) -> dict:
     tail = "lower" if problem.sense > 0 else "upper"
     objective = _filled(outputs["objective"], valid, tail)
     quantities = {}
-    for name, side in QUANTITIES.items():
+    for name, side in (QUANTITIES if problem.mission is None else MISSION_QUANTITIES).items():
         values = _filled(outputs[name], valid, side)
         quantities[name] = dict(mean=_statistic(problem, values, side, "mean"),
                                 statistic=_statistic(problem, values, side, "quantile" if problem.statistic == "mean"
@@ -161,7 +200,7 @@ def verify(problem: Problem, robust_design, nominal_design, nodes: int = DEFAULT
 
     Returns a JSON-ready dict: `robust` and `nominal` (`design_statistics` each), the samples'
     count and seed, the seconds the evaluation took, and (`samples`, not for JSON) the per-sample
-    drawbar pull, sinkage and validity of both designs for figures.
+    drawbar pull (a mission: energy and gradeability), sinkage and validity of both designs for figures.
     """
     u = problem.uncertainty
     soils, loads = verification_samples(u, problem.soil, problem.load)
@@ -173,5 +212,10 @@ def verify(problem: Problem, robust_design, nominal_design, nodes: int = DEFAULT
                 verification_seconds=seconds,
                 robust=design_statistics(problem, outputs["robust"]),
                 nominal=design_statistics(problem, outputs["nominal"]),
-                samples={label: {k: out[k] for k in ("drawbar_pull", "sinkage", "valid", "objective")}
+                samples={label: {k: out[k] for k in _FIGURE_KEYS[problem.mission is not None]}
                          for label, out in outputs.items()})
+
+
+#: Per-sample outputs kept for figures (single-point, mission).
+_FIGURE_KEYS = {False: ("drawbar_pull", "sinkage", "valid", "objective"),
+                True: ("mission_energy", "deformation", "sinkage", "gradeability", "valid", "objective")}
