@@ -38,7 +38,7 @@ enable_compilation_cache()
 # `--dist loadfile` each file runs whole on one worker, so starting the long ones first keeps both
 # workers busy to the end instead of leaving one long file for last. Order only; nothing is skipped.
 _LONGEST_FIRST = {
-    "test_properties.py": 190, "test_robust.py": 145, "test_mission.py": 140, "test_grad.py": 95,
+    "test_properties.py": 190, "test_robust_mission.py": 180, "test_robust.py": 145, "test_mission.py": 140, "test_grad.py": 95,
     "test_vehicle.py": 75, "test_sweep.py": 65, "test_validation.py": 60, "test_design.py": 60,
     "test_benchmark.py": 50, "test_reference.py": 45, "test_robust_statistics.py": 40,
 }
