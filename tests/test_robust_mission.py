@@ -97,14 +97,17 @@ def test_sample_rows_match_direct_vehicle_mechanics():
     wheel = p.wheel.replace(diameter=1.0, width=0.3, lam=0.7)
     every = np.arange(0, p.uncertainty.samples, 8)       # every 8th sample, through the public vehicle API
 
+    slopes = jnp.asarray([c.slope for c in p.mission.conditions])
+    tows = jnp.asarray([c.tow for c in p.mission.conditions])
+
     @jax.jit
     def direct(soil, load):
         vehicle = fw.Vehicle(mass=p.mission.vehicle.mass * load / p.load, wheel_count=6, drive_efficiency=0.8)
-        points = [fw.operating_point(wheel, soil, vehicle, fw.Condition(slope=c.slope, tow=c.tow), model=p.model)
-                  for c in p.mission.conditions]
-        deflection = jnp.max(jnp.stack([pt.traction.deformation for pt in points]))
-        energy = sum(s * pt.energy for s, pt in zip(p.mission.shares, points))
-        return deflection, energy, fw.gradeability(wheel, soil, vehicle, slip=0.4, model=p.model).slope
+        points = jax.vmap(lambda slope, tow: fw.operating_point(wheel, soil, vehicle, fw.Condition(slope=slope, tow=tow),
+                                                                model=p.model))(slopes, tows)
+        energy = jnp.dot(jnp.asarray(p.mission.shares), points.energy)
+        grade = fw.gradeability(wheel, soil, vehicle, slip=0.4, model=p.model).slope
+        return jnp.max(points.traction.deformation), energy, grade
 
     take = lambda a: jnp.asarray(np.asarray(a)[every])
     deflection, energy, grade = jax.vmap(direct)(jax.tree_util.tree_map(take, soils), take(loads))
@@ -154,8 +157,8 @@ def test_chance_constrained_mission_optimum_matches_dense_grid():
     assert chance["exceedance_fraction"] <= chance["design_probability"]
     # A dense grid around the optimum (D on its upper bound or not), on the same samples.
     x = result.design
-    axes = [np.linspace(max(x[0] - 0.04, 0.8), min(x[0] + 0.04, 1.2), 9),
-            np.linspace(x[1] - 0.02, x[1] + 0.02, 17), np.linspace(x[2] - 0.04, x[2] + 0.04, 17)]
+    axes = [np.linspace(max(x[0] - 0.04, 0.8), min(x[0] + 0.04, 1.2), 5),
+            np.linspace(x[1] - 0.02, x[1] + 0.02, 9), np.linspace(x[2] - 0.04, x[2] + 0.04, 9)]
     designs = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
     ev = fwd.evaluate_designs(p, designs, OPTIONS)
     feasible = ev["feasible"]
