@@ -27,7 +27,7 @@ from flexwheel_jax.design import statistics as rs
 
 ROOT = Path(__file__).resolve().parents[1]
 MAIN = ROOT / "optimize" / "problems" / "pressurized_rover_mission_robust.toml"
-OPTIONS = fwd.Options(starts=4)
+OPTIONS = fwd.Options(starts=8)   # the nominal optimum then shares test_mission.py's 8-lane kernel
 DEFORMATION, GRADEABILITY = "chance[deformation]", "chance[gradeability]"
 
 
