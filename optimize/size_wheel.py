@@ -189,7 +189,7 @@ def draw(problem, result, path: Path, grid: int = 41, options=None) -> None:
 
     units = {"diameter": "m", "width": "m", "lam": "-"}
     fig, ax = plt.subplots(figsize=(7.5, 5.8), constrained_layout=True)
-    unit, factor = fwd.DISPLAY_UNITS.get(problem.objective, (fwd.OBJECTIVE_UNITS[problem.objective], 1.0))
+    unit, factor = fwd.display_unit(problem.objective)
     objective = np.where(ev["valid"], ev["objective"] * factor, np.nan)
     label = f"{problem.statistic_label} ({unit})"
     if len(axis_i) > 1 and len(axis_j) > 1:
@@ -254,10 +254,10 @@ def _limit_grid(problem, ev, name):
 
     if name.startswith("chance["):
         kind = fwd.limit_kind(name)
-        unit, factor = fwd.DISPLAY_UNITS.get(kind, (fwd.LIMIT_UNITS[kind], 1.0))
+        unit, factor = fwd.display_unit(kind)
         values = ev["chance_quantile"][..., problem.chance_kinds.index(kind)]
         return values * factor, problem.chance[kind][0] * factor, unit
-    unit, factor = fwd.DISPLAY_UNITS.get(name, (fwd.LIMIT_UNITS[name], 1.0))
+    unit, factor = fwd.display_unit(name)
     if problem.mission is not None and name in ("sinkage", "torque", "deformation"):
         values = np.max(ev[f"condition_{name}"], axis=-1)
     else:

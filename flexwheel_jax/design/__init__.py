@@ -20,7 +20,7 @@ from .optimizer import Options, evaluate_designs, evaluate_values, optimize, sta
 from .mission import MISSION_LIMITS, MISSION_OBJECTIVES, Mission, MissionCondition
 from .pareto import ParetoFront, hypervolume_2d, non_dominated, pareto_front
 from .problem import (CHANCE_LIMITS, DISPLAY_UNITS, MISSION_CHANCE_LIMITS, LIMIT_UNITS, LIMITS, OBJECTIVE_UNITS, OBJECTIVES, STATISTICS,
-                      VARIABLES, Problem, ProblemError, chance_name, chance_words, limit_kind, load_problem,
+                      VARIABLES, Problem, ProblemError, chance_name, chance_words, display_unit, limit_kind, load_problem,
                       problem_from_dict)
 from .uncertainty import Uncertainty, draw_samples, read_uncertainty, verification_samples
 from .verification import nominal_problem, sample_outputs, verify
@@ -42,6 +42,7 @@ __all__ = [
     "verification_samples",
     "verify",
     "DISPLAY_UNITS",
+    "display_unit",
     "MISSION_LIMITS",
     "MISSION_OBJECTIVES",
     "Mission",

@@ -58,7 +58,7 @@ import optax
 
 from ..quadrature import DEFAULT_NODES
 from .evaluate import ModelConfig, functions_and_jacobian, placeholders, prepare, problem_rows, scaled_functions
-from .problem import (CHANCE_LOWER, DISPLAY_UNITS, LIMIT_UNITS, LIMITS, LOWER_LIMITS, OBJECTIVE_UNITS, Problem,
+from .problem import (CHANCE_LOWER, LIMIT_UNITS, LIMITS, LOWER_LIMITS, OBJECTIVE_UNITS, Problem, display_unit,
                       is_lower_limit, limit_kind)
 from .report import (DesignResult, bound_multipliers, display_objective, limit_multipliers, limit_quantity,
                      limit_words, mission_fields, multiplier_sentences, robust_fields)
@@ -867,11 +867,11 @@ def _smallest_words(problem: Problem, name: str, excess: float) -> str:
     kind = limit_kind(name)
     if name.startswith("chance[") and kind not in CHANCE_LOWER:
         value, probability = problem.chance[kind]
-        unit, factor = DISPLAY_UNITS.get(kind, (LIMIT_UNITS[kind], 1.0))
+        unit, factor = display_unit(kind)
         return (f" (the smallest {1 - probability:g} quantile of {kind} within the bounds is "
                 f"{value * (1.0 + excess) * factor:.4g} {unit} on the design samples, smoothed)")
     if name in LIMIT_UNITS and name not in LOWER_LIMITS:
-        unit, factor = DISPLAY_UNITS.get(name, (LIMIT_UNITS[name], 1.0))
+        unit, factor = display_unit(name)
         return f" (the smallest {name} within the bounds is {problem.limits[name] * (1.0 + excess) * factor:.4g} {unit})"
     return ""
 

@@ -27,7 +27,6 @@ from __future__ import annotations
 import csv
 import dataclasses
 import json
-import math
 import time
 from pathlib import Path
 from typing import Callable, Optional, Union
@@ -36,18 +35,18 @@ import numpy as np
 
 from .mission import OBJECTIVE_SENSE
 from .optimizer import Options, _optimize, _Progress, _Runner, optimize, scaled_design
-from .problem import DISPLAY_UNITS, OBJECTIVE_UNITS, Problem, ProblemError
+from .problem import Problem, ProblemError, display_unit
 from .report import DesignResult, _plain
 
 __all__ = ["ParetoFront", "pareto_front", "hypervolume_2d", "non_dominated"]
 
 
 def _display(name: str, value: float) -> float:
-    return value * DISPLAY_UNITS.get(name, (None, 1.0))[1]
+    return value * display_unit(name)[1]
 
 
 def _unit(name: str) -> str:
-    return DISPLAY_UNITS.get(name, (OBJECTIVE_UNITS[name], 1.0))[0]
+    return display_unit(name)[0]
 
 
 def _epsilon_limit(problem: Problem, name: str) -> tuple[str, float]:
@@ -243,7 +242,7 @@ def pareto_front(problem: Problem, options: Optional[Options] = None, points: Op
         extremes[name] = result
     at_a, at_b = extremes[a], extremes[b]          # at_a optimises A, at_b optimises B
     b_best, b_worst = getattr(at_b, b), getattr(at_a, b)
-    to_si = 1.0 / DISPLAY_UNITS.get(b, (None, 1.0))[1]
+    to_si = 1.0 / display_unit(b)[1]
     epsilons = np.linspace(b_best, b_worst, points)[1:-1] * to_si      # SI
     limit_name, factor = _epsilon_limit(problem, b)
     user_limit = problem.limits.get(limit_name)

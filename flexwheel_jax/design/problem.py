@@ -52,7 +52,9 @@ __all__ = [
     "STATISTICS",
     "CHANCE_LIMITS",
     "MISSION_CHANCE_LIMITS",
+    "chance_kinds",
     "chance_name",
+    "display_unit",
     "limit_kind",
     "is_lower_limit",
     "Problem",
@@ -81,6 +83,8 @@ CHANCE_LIMITS = ("sinkage", "torque", "deformation", "drawbar_pull_min")
 MISSION_CHANCE_LIMITS = ("sinkage", "torque", "deformation", "gradeability", "mission_energy")
 #: Chance limits on the lower tail (P(X < value) <= probability).
 CHANCE_LOWER = ("drawbar_pull_min", "gradeability")
+#: Largest value of a limit in TOML units: the gradeability search covers slopes up to 45 deg.
+_LIMIT_HIGH = {"gradeability": 45.0}
 VARIABLES = ("diameter", "width", "lam")
 VARIABLE_UNITS = {"diameter": "m", "width": "m", "lam": "-"}
 SOIL_PRESETS = {"JLU-M-1": JLU_M1}
@@ -92,6 +96,19 @@ _MODEL_CHOICES = {"contact": CONTACTS, "sinkage": SINKAGES, "bulldozing": BULLDO
 _MODEL_KEYS = tuple(_MODEL_CHOICES) + tuple(MODEL_RANGES)
 _SECTIONS = ("soil", "wheel", "load", "objective", "variables", "limits", "mass_model", "model", "vehicle",
              "conditions", "pareto", "uncertainty")
+
+
+def display_unit(name: str) -> tuple[str, float]:
+    """(unit, factor from SI) of an objective or limit kind in TOML files and printed tables:
+    `DISPLAY_UNITS` (deg, Wh/km), else its SI unit (`LIMIT_UNITS`, `OBJECTIVE_UNITS`) and 1."""
+    if name in DISPLAY_UNITS:
+        return DISPLAY_UNITS[name]
+    return (LIMIT_UNITS if name in LIMIT_UNITS else OBJECTIVE_UNITS)[name], 1.0
+
+
+def chance_kinds(mission: bool) -> tuple[str, ...]:
+    """The quantities that take a chance limit: `MISSION_CHANCE_LIMITS` in a mission, else `CHANCE_LIMITS`."""
+    return MISSION_CHANCE_LIMITS if mission else CHANCE_LIMITS
 
 
 def chance_name(kind: str) -> str:
@@ -224,8 +241,8 @@ class Problem:
 
     @property
     def chance_kinds(self) -> tuple[str, ...]:
-        """The quantities this kind of problem accepts in `chance` (`CHANCE_LIMITS` or `MISSION_CHANCE_LIMITS`)."""
-        return MISSION_CHANCE_LIMITS if self.mission is not None else CHANCE_LIMITS
+        """The quantities this kind of problem accepts in `chance` (`chance_kinds`)."""
+        return chance_kinds(self.mission is not None)
 
     @property
     def limit_names(self) -> tuple[str, ...]:
@@ -293,7 +310,7 @@ class Problem:
             unit = VARIABLE_UNITS[name]
             lines.append(f"variable {name:9s} " + (f"fixed at {lo:g} {unit}" if lo == hi else f"in [{lo:g}, {hi:g}] {unit}"))
         for name, value in self.limits.items():
-            unit, factor = DISPLAY_UNITS.get(name, (LIMIT_UNITS[name], 1.0))
+            unit, factor = display_unit(name)
             sign = ">=" if name in LOWER_LIMITS else "<="
             where = "  (at the nominal soil)" if self.uncertainty is not None and name != "wheel_mass" else ""
             lines.append(f"limit    {name:11s} {sign} {value * factor:.6g} {unit}{where}")
@@ -309,7 +326,7 @@ def exceedance_words(kind: str, value: float) -> str:
     "P(sinkage > 0.045 m)", "P(drawbar_pull < 0 N)", "P(gradeability < 25 deg)"."""
     quantity = "drawbar_pull" if kind == "drawbar_pull_min" else kind
     sign = "<" if kind in CHANCE_LOWER else ">"
-    unit, factor = DISPLAY_UNITS.get(kind, (LIMIT_UNITS[kind], 1.0))
+    unit, factor = display_unit(kind)
     return f"P({quantity} {sign} {value * factor:.6g} {unit})"
 
 
@@ -364,9 +381,9 @@ def _check_robust(where: str, problem: "Problem") -> None:
         if not math.isfinite(value) or (name != "drawbar_pull_min" and value <= 0):
             raise ProblemError(f"{where}: chance limit {name} value = {value:g} must be a "
                                f"{'finite' if name == 'drawbar_pull_min' else 'positive'} number ({LIMIT_UNITS[name]})")
-        if name == "gradeability" and value > math.radians(45.0):
-            raise ProblemError(f"{where}: chance limit gradeability value = {value:g} rad is above 45 deg, the "
-                               "steepest slope the gradeability search covers")
+        if name in _LIMIT_HIGH and value > _LIMIT_HIGH[name] / display_unit(name)[1]:
+            raise ProblemError(f"{where}: chance limit {name} value = {value:g} rad is above {_LIMIT_HIGH[name]:g} "
+                               "deg, the steepest slope the gradeability search covers")
         if not 0.0 < probability < 1.0:
             raise ProblemError(f"{where}: chance limit {name} probability = {probability:g} is outside (0, 1)")
         u = problem.uncertainty
@@ -382,7 +399,7 @@ def _describe_mission(problem: "Problem") -> list[str]:
     mission = problem.mission
     vehicle = mission.vehicle
     verb = "maximize" if problem.sense > 0 else "minimize"
-    unit, factor = DISPLAY_UNITS.get(problem.objective, (OBJECTIVE_UNITS[problem.objective], 1.0))
+    unit, factor = display_unit(problem.objective)
     lines = [f"vehicle  {float(vehicle.mass):g} kg on {vehicle.wheel_count} wheels, drive efficiency "
              f"{float(vehicle.drive_efficiency):g}, gradeability at slip {mission.gradeability_slip:g}",
              f"{verb} {problem.objective} ({unit})"]
@@ -661,12 +678,12 @@ def _read_limits(reader: _Reader, table: dict, mission: bool = False,
     reader.unknown("limits", table, allowed)
     limits, chance = {}, {}
     for key, value in table.items():
-        unit, factor = DISPLAY_UNITS.get(key, (LIMIT_UNITS[key], 1.0))
+        unit, factor = display_unit(key)
         if isinstance(value, Mapping) or key == "drawbar_pull_min":
             chance[key] = _read_chance(reader, key, value, uncertain, mission)
             continue
-        high = 45.0 if key == "gradeability" else None
-        limits[key] = reader.number("limits", key, value, low=0.0, low_inclusive=False, high=high, unit=unit) / factor
+        limits[key] = reader.number("limits", key, value, low=0.0, low_inclusive=False, high=_LIMIT_HIGH.get(key),
+                                    unit=unit) / factor
     return limits, chance
 
 
@@ -676,7 +693,7 @@ def _read_chance(reader: _Reader, key: str, value, uncertain: bool, mission: boo
     if not isinstance(value, Mapping):
         reader.fail("limits", key, f"expected a chance limit {form} (P(drawbar pull < value) <= probability), "
                     f"got {value!r}")
-    kinds = MISSION_CHANCE_LIMITS if mission else CHANCE_LIMITS
+    kinds = chance_kinds(mission)
     if key not in kinds:
         reason = (f"{key} does not depend on the soil" if key == "wheel_mass"
                   else f"{key} is not a chance limit of {'a mission' if mission else 'a single-point problem'}")
@@ -690,13 +707,12 @@ def _read_chance(reader: _Reader, key: str, value, uncertain: bool, mission: boo
     for field in ("value", "probability"):
         if field not in value:
             reader.fail("limits", f"{key}.{field}", f"missing; a chance limit is {form}")
-    unit, factor = DISPLAY_UNITS.get(key, (LIMIT_UNITS[key], 1.0))
+    unit, factor = display_unit(key)
     if key == "drawbar_pull_min":
         limit = reader.number("limits", f"{key}.value", value["value"], unit=unit)
     else:
-        high = 45.0 if key == "gradeability" else None
-        limit = reader.number("limits", f"{key}.value", value["value"], low=0.0, low_inclusive=False, high=high,
-                              unit=unit) / factor
+        limit = reader.number("limits", f"{key}.value", value["value"], low=0.0, low_inclusive=False,
+                              high=_LIMIT_HIGH.get(key), unit=unit) / factor
     probability = reader.number("limits", f"{key}.probability", value["probability"], low=0.0,
                                 low_inclusive=False, high=1.0, high_inclusive=False, unit="-")
     return limit, probability

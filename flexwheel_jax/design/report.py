@@ -32,8 +32,8 @@ from typing import Any, Optional, Union
 import numpy as np
 
 from .mission import wh_per_km
-from .problem import (DISPLAY_UNITS, LIMIT_UNITS, LOWER_LIMITS, OBJECTIVE_UNITS, VARIABLE_UNITS,
-                      VARIABLES, Problem, chance_name, chance_words, exceedance_words, limit_kind)
+from .problem import (LIMIT_UNITS, LOWER_LIMITS, VARIABLE_UNITS,
+                      VARIABLES, Problem, chance_name, chance_words, display_unit, exceedance_words, limit_kind)
 
 __all__ = ["DesignResult", "limit_multipliers", "bound_multipliers", "multiplier_sentences", "display_objective",
            "limit_quantity", "limit_words", "mission_fields", "robust_fields", "robust_lines"]
@@ -225,7 +225,7 @@ class DesignResult:
             if name in self.limits:
                 info = self.limits[name]
                 kind = limit_kind(name)
-                display, factor = DISPLAY_UNITS.get(kind, (LIMIT_UNITS[kind], 1.0))
+                display, factor = display_unit(kind)
                 objective_factor = display_objective(p, 1.0)[0] if p is not None else 1.0
                 limit = f"{info['limit'] * factor:.5g}"
                 slack = f"{100 * info['slack']:.2f}%" if abs(info["slack"]) >= 5e-5 else "0.00%"
@@ -277,7 +277,7 @@ class DesignResult:
             rows = [(p.statistic_label, self.objective, self.objective_unit)]
             for name, info in self.limits.items():
                 if name.startswith("chance["):
-                    unit, factor = DISPLAY_UNITS.get(limit_kind(name), (info["unit"], 1.0))
+                    unit, factor = display_unit(limit_kind(name))
                     rows.append((name, info["value"] * factor, unit))
         if p is None or p.mission is None:
             return rows + self._single_point_rows()
@@ -306,7 +306,7 @@ def limit_words(problem: Optional[Problem], name: str) -> str:
     kind = limit_kind(name)
     if name.startswith("chance["):
         return chance_words(kind, *problem.chance[kind])
-    unit, factor = DISPLAY_UNITS.get(kind, (LIMIT_UNITS[kind], 1.0))
+    unit, factor = display_unit(kind)
     if kind == "slip_limit":
         return f"operating slip in {name[len(kind) + 1:-1]} <= {problem.limit_value(name):g}"
     sign = ">=" if name in LOWER_LIMITS else "<="
@@ -344,7 +344,7 @@ def limit_multipliers(row_multipliers, rows, problem: Problem, scale: float, slo
 
 def display_objective(problem: Problem, value: float) -> tuple[float, str]:
     """The objective in its display unit (Wh/km, deg; SI otherwise) and that unit."""
-    unit, factor = DISPLAY_UNITS.get(problem.objective, (OBJECTIVE_UNITS[problem.objective], 1.0))
+    unit, factor = display_unit(problem.objective)
     return value * factor, unit
 
 
@@ -464,11 +464,6 @@ def _cell(interval: Optional[dict], digits: int = 5, factor: float = 1.0) -> str
     return f"{e:.{digits}g} [{lo:.{digits}g}, {hi:.{digits}g}]"
 
 
-def _display(name: str) -> tuple[str, float]:
-    """(unit, factor from SI) of a reported quantity: `DISPLAY_UNITS` (Wh/km, deg), else SI."""
-    return DISPLAY_UNITS.get(name, (OBJECTIVE_UNITS.get(name, LIMIT_UNITS.get(name, "N")), 1.0))
-
-
 def _probability_cell(check: Optional[dict]) -> str:
     if check is None:
         return ""
@@ -489,7 +484,7 @@ def _tail_label(problem: Problem, name: str, tail: str) -> str:
 def robust_rows(robust: dict, problem: Problem) -> list[tuple[str, str, str, str]]:
     """(quantity, unit, robust design, nominal design) rows of the verification comparison."""
     designs = [robust["robust"], robust["nominal"]]
-    unit, factor = _display(problem.objective)
+    unit, factor = display_unit(problem.objective)
     rows = [(problem.statistic_label, unit) + tuple(_cell(d["objective"]["statistic"], factor=factor) for d in designs)]
     if problem.statistic != "mean":
         rows.append((f"E({problem.objective})", unit)
@@ -497,7 +492,7 @@ def robust_rows(robust: dict, problem: Problem) -> list[tuple[str, str, str, str
     for name, info in designs[0]["quantities"].items():
         if name == problem.objective:
             continue
-        unit, factor = _display(name)
+        unit, factor = display_unit(name)
         rows.append((f"E({name})", unit) + tuple(_cell(d["quantities"][name]["mean"], factor=factor) for d in designs))
         rows.append((_tail_label(problem, name, info["tail"]), unit)
                     + tuple(_cell(d["quantities"][name]["statistic"], factor=factor) for d in designs))
@@ -520,14 +515,14 @@ def robust_lines(robust: dict, problem: Optional[Problem]) -> list[str]:
         return []
     u = problem.uncertainty
     d = robust["design_samples"]
-    unit, factor = _display(problem.objective)
+    unit, factor = display_unit(problem.objective)
     lines = [f"soil uncertainty: {d['samples']} design samples (seed {d['seed']}): {robust['label']} = "
              f"{d[robust['statistic']] * factor:.6g} {unit} (smoothed), mean {d['mean'] * factor:.6g} {unit}; "
              f"invalid samples {100 * d['invalid_fraction']:.2f} %"]
     for name, c in d["chance"].items():
         backed_off = (f" (enforced at {c['design_probability']:.4g}, confidence {u.confidence:g})"
                       if u.confidence is not None else "")
-        unit, factor = _display(limit_kind(name))
+        unit, factor = display_unit(limit_kind(name))
         lines.append(f"  {chance_words(limit_kind(name), c['limit'], c['probability'])}{backed_off}: smoothed "
                      f"quantile {c['smoothed_quantile'] * factor:.5g} {unit}, exceedance on the design samples "
                      f"{c['exceedance_fraction']:.4f}")
