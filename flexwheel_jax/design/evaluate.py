@@ -196,14 +196,15 @@ def mission_design_quantities(x: Float[Array, "3"], data: DesignData, config: Mo
 
 
 def mission_sample_quantities(x: Float[Array, "3"], data: DesignData, config: ModelConfig, soils: Soil,
-                              masses: Float[Array, " n"]) -> dict[str, Array]:
-    """`mission_design_quantities` of one design on every soil sample and vehicle mass (soils with fields
-    of shape (n,), masses kg; arrays with a leading sample axis) and its per-sample objective `objective`."""
-    def one(soil, mass):
-        mission = data.mission
-        mission = dataclasses.replace(mission, vehicle=mission.vehicle.replace(mass=mass))
+                              loads: Float[Array, " n"]) -> dict[str, Array]:
+    """`mission_design_quantities` of one design on every soil sample (soils with fields of shape (n,);
+    arrays with a leading sample axis) and its per-sample objective `objective`. `loads` (N) are
+    level-ground wheel loads: the vehicle mass of sample i is m W_i / W (a load cov is payload uncertainty)."""
+    def one(soil, load):
+        vehicle = data.mission.vehicle
+        mission = dataclasses.replace(data.mission, vehicle=vehicle.replace(mass=vehicle.mass * (load / data.load)))
         return mission_design_quantities(x, data.replace(soil=soil, mission=mission, samples=None), config)
-    q = jax.vmap(one)(soils, masses)
+    q = jax.vmap(one)(soils, loads)
     q["objective"] = q["objectives"] @ data.objective_weights
     return q
 
@@ -218,20 +219,38 @@ def sample_quantities(x: Float[Array, "3"], data: DesignData, config: ModelConfi
     return q
 
 
-def _single_point_functions(x, data: DesignData, config: ModelConfig):
-    """(objective, raw rows g, row indices, quantities) of a single-point problem, robust or not.
+def _nominal_and_samples(per_sample_quantities: Callable, data: DesignData) -> tuple[dict, dict]:
+    """(nominal quantities, per-sample quantities) from `per_sample_quantities(soils, loads)` (a
+    `sample_quantities` or `mission_sample_quantities`) with the nominal soil and load as one more lane
+    before the samples: one graph to compile, not two. The nominal lane's `objective` is dropped."""
+    prepend = lambda nominal, batch: jnp.concatenate([jnp.reshape(nominal, (1,)), batch])
+    soils = jax.tree_util.tree_map(prepend, data.soil, data.samples.soils)
+    both = per_sample_quantities(soils, prepend(data.load, data.samples.loads))
+    q = jax.tree_util.tree_map(lambda a: a[0], both)
+    q.pop("objective")
+    return q, jax.tree_util.tree_map(lambda a: a[1:], both)
 
-    With samples the nominal soil is evaluated as one more lane of the samples' vmap (one traction
-    graph to compile, not two)."""
+
+def _with_chance_rows(q: dict, raw, per_sample: dict, values: dict, first: int, kinds: tuple[str, ...],
+                      data: DesignData):
+    """(statistic, raw rows with the chance rows of `kinds` appended) of a robust problem; adds the
+    `robust_functions` report quantities to q and its samples' validity to q["valid"]. `first` is the
+    position of the first chance limit in the limit vector, `values` the per-sample limited quantities."""
+    chance = data.limit_values[first:first + len(kinds)]
+    statistic, chance_raw, robust = robust_functions(values, per_sample["valid"], per_sample["objective"],
+                                                     data.samples, chance, kinds, data.load, data.objective_sense)
+    samples_valid = robust.pop("samples_valid")
+    q.update(robust, valid=q["valid"] & samples_valid)
+    return statistic, jnp.concatenate([raw, chance_raw])
+
+
+def _single_point_functions(x, data: DesignData, config: ModelConfig):
+    """(objective, raw rows g, row indices, quantities) of a single-point problem, robust or not."""
     if data.samples is None:
         q = design_quantities(x, data, config)
     else:
-        prepend = lambda nominal, batch: jnp.concatenate([jnp.reshape(nominal, (1,)), batch])
-        soils = jax.tree_util.tree_map(prepend, data.soil, data.samples.soils)
-        both = sample_quantities(x, data, config, soils, prepend(data.load, data.samples.loads))
-        q = jax.tree_util.tree_map(lambda a: a[0], both)
-        per_sample = jax.tree_util.tree_map(lambda a: a[1:], both)
-        q.pop("objective")
+        q, per_sample = _nominal_and_samples(
+            lambda soils, loads: sample_quantities(x, data, config, soils, loads), data)
     objective = sum(data.objective_weights[k] * q[name] for k, name in enumerate(OBJECTIVES))
     values = jnp.concatenate([q["wheel_mass"][None], q["sinkage_per_slip"], q["deformation"][None],
                               q["torque_per_slip"]])
@@ -239,43 +258,26 @@ def _single_point_functions(x, data: DesignData, config: ModelConfig):
     raw = values / data.limit_values[rows] - 1.0
     if data.samples is None:
         return objective, raw, rows, q
-    chance = data.limit_values[len(LIMITS):len(LIMITS) + len(CHANCE_LIMITS)]
-    objective, chance_raw, robust = robust_functions(sample_values(per_sample), per_sample["valid"],
-                                                     per_sample["objective"], data.samples, chance, CHANCE_LIMITS,
-                                                     data.load, data.objective_sense)
-    samples_valid = robust.pop("samples_valid")
-    q.update(robust, valid=q["valid"] & samples_valid)
-    return objective, jnp.concatenate([raw, chance_raw]), limit_rows(data.slips.shape[0], True), q
+    objective, raw = _with_chance_rows(q, raw, per_sample, sample_values(per_sample), len(LIMITS), CHANCE_LIMITS,
+                                       data)
+    return objective, raw, limit_rows(data.slips.shape[0], True), q
 
 
 def _mission_functions(x, data: DesignData, config: ModelConfig):
-    """(objective, raw rows g, row indices, quantities) of a mission problem, robust or not.
-
-    With samples the nominal soil and vehicle are one more lane of the samples' vmap (one mission
-    graph to compile); the vehicle mass of sample i is m W_i / W (a load cov is payload uncertainty)."""
+    """(objective, raw rows g, row indices, quantities) of a mission problem, robust or not."""
     count = data.mission.slopes.shape[0]
     if data.samples is None:
         q = mission_design_quantities(x, data, config)
     else:
-        prepend = lambda nominal, batch: jnp.concatenate([jnp.reshape(nominal, (1,)), batch])
-        soils = jax.tree_util.tree_map(prepend, data.soil, data.samples.soils)
-        mass = data.mission.vehicle.mass
-        both = mission_sample_quantities(x, data, config, soils, prepend(mass, mass * data.samples.loads / data.load))
-        q = jax.tree_util.tree_map(lambda a: a[0], both)
-        per_sample = jax.tree_util.tree_map(lambda a: a[1:], both)
-        q.pop("objective")
+        q, per_sample = _nominal_and_samples(
+            lambda soils, loads: mission_sample_quantities(x, data, config, soils, loads), data)
     objective = jnp.dot(data.objective_weights, q.pop("objectives"))
     raw = q.pop("rows")
     if data.samples is None:
         return objective, raw, np.array(mission_rows(count)), q
-    first = FIRST_SLIP_LIMIT + count
-    chance = data.limit_values[first:first + len(MISSION_CHANCE_LIMITS)]
-    statistic, chance_raw, robust = robust_functions(
-        mission_sample_values(per_sample), per_sample["valid"], per_sample["objective"], data.samples, chance,
-        MISSION_CHANCE_LIMITS, data.load, data.objective_sense)
-    samples_valid = robust.pop("samples_valid")
-    q.update(robust, valid=q["valid"] & samples_valid)
-    return statistic, jnp.concatenate([raw, chance_raw]), robust_mission_rows(count), q
+    objective, raw = _with_chance_rows(q, raw, per_sample, mission_sample_values(per_sample),
+                                       FIRST_SLIP_LIMIT + count, MISSION_CHANCE_LIMITS, data)
+    return objective, raw, robust_mission_rows(count), q
 
 
 def scaled_functions(z: Float[Array, "3"], data: DesignData, config: ModelConfig):

@@ -60,6 +60,9 @@ QUANTITIES = {"drawbar_pull": "lower", "sinkage": "upper", "torque": "upper", "d
 #: The same for a mission (sinkage, torque, deformation: the largest over the conditions).
 MISSION_QUANTITIES = {"mission_energy": "upper", "gradeability": "lower", "sinkage": "upper", "torque": "upper",
                       "deformation": "upper"}
+#: Per-sample outputs kept for figures (single-point, mission).
+_FIGURE_KEYS = {False: ("drawbar_pull", "sinkage", "valid", "objective"),
+                True: ("mission_energy", "deformation", "sinkage", "gradeability", "valid", "objective")}
 _KERNELS: dict[Any, Callable] = {}
 
 
@@ -80,9 +83,9 @@ def _single_point_outputs(x, data, config, soils, loads):
 
 
 def _mission_outputs(x, data, config, soils, loads):
-    """Per-sample mission outputs, the vehicle mass scaled by W_i / W; slip_excess (n, conditions) is
+    """Per-sample mission outputs (the vehicle mass scaled by W_i / W); slip_excess (n, conditions) is
     each condition's slip-limit row (> 0: the operating slip exceeds the limit)."""
-    q = mission_sample_quantities(x, data, config, soils, data.mission.vehicle.mass * loads / data.load)
+    q = mission_sample_quantities(x, data, config, soils, loads)
     count = data.mission.slopes.shape[0]
     slip_rows = q["rows"][:, -count:]          # `mission_rows` order: the slip-limit rows come last
     return dict(mission_sample_values(q), objective=q["objective"], slip_excess=slip_rows), q
@@ -214,8 +217,3 @@ def verify(problem: Problem, robust_design, nominal_design, nodes: int = DEFAULT
                 nominal=design_statistics(problem, outputs["nominal"]),
                 samples={label: {k: out[k] for k in _FIGURE_KEYS[problem.mission is not None]}
                          for label, out in outputs.items()})
-
-
-#: Per-sample outputs kept for figures (single-point, mission).
-_FIGURE_KEYS = {False: ("drawbar_pull", "sinkage", "valid", "objective"),
-                True: ("mission_energy", "deformation", "sinkage", "gradeability", "valid", "objective")}
