@@ -117,3 +117,27 @@ def cached_runs(read_problem, options):
     solved = lru_cache(maxsize=None)(lambda: fwd.optimize(problem(), options))
     runner = lru_cache(maxsize=None)(lambda: _Runner(problem(), options))
     return problem, solved, runner
+
+
+def assert_statistic_gradients(runner, statistic: str, z, labels, rtol: float, atol_fraction: float):
+    """The optimiser kernel's Jacobian (the objective's statistic set to `statistic`, one of
+    `fwd.STATISTICS`) against central differences of its values at the scaled design z, for the rows
+    `labels` ("objective" or limit names; atol = atol_fraction x the row's largest |derivative|);
+    the design is valid and the whole Jacobian finite."""
+    import dataclasses
+
+    import numpy as np
+
+    import flexwheel_jax.design as fwd
+
+    weights = np.asarray([float(s == statistic) for s in fwd.STATISTICS])
+    data = runner.data.replace(samples=dataclasses.replace(runner.data.samples, statistic_weights=weights))
+    _, J, out = kernel_values(runner, z[None], data)
+    assert bool(out["valid"][0])
+    fd = central_differences(runner, z, data)
+    names = runner.problem.limit_names
+    for label in labels:
+        row = 0 if label == "objective" else 1 + list(runner.rows).index(names.index(label))
+        np.testing.assert_allclose(J[0, row], fd[row], rtol=rtol, atol=atol_fraction * np.abs(fd[row]).max(),
+                                   err_msg=label)
+    assert np.all(np.isfinite(J))

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from helpers import cached_runs, central_differences, kernel_values, problem_file_error
+from helpers import assert_statistic_gradients, cached_runs, problem_file_error
 
 import flexwheel_jax as fw
 import flexwheel_jax.design as fwd
@@ -116,19 +116,8 @@ def test_python_api_errors():
 def test_statistic_and_chance_gradients_match_central_differences(statistic):
     """The Jacobian the optimiser uses (forward mode through the samples, the smoothed quantile's implicit
     derivative, the CVaR's Danskin gradient) against central differences on the same fixed samples."""
-    r = runner()
-    samples = dataclasses.replace(r.data.samples, statistic_weights=np.asarray(
-        [float(s == statistic) for s in fwd.STATISTICS]))
-    data = r.data.replace(samples=samples)
-    z = np.array([0.3, 0.62, 0.8])
-    F, J, out = kernel_values(runner(), z[None], data)
-    assert bool(out["valid"][0])
-    fd = central_differences(runner(), z, data)
-    names = problem().limit_names
-    rows = {"objective": 0, SINKAGE: 1 + list(r.rows).index(names.index(SINKAGE))}
-    for label, row in rows.items():
-        np.testing.assert_allclose(J[0, row], fd[row], rtol=2e-5, atol=1e-7 * np.abs(fd[row]).max(), err_msg=label)
-    assert np.all(np.isfinite(J))
+    assert_statistic_gradients(runner(), statistic, np.array([0.3, 0.62, 0.8]), ("objective", SINKAGE),
+                               rtol=2e-5, atol_fraction=1e-7)
 
 
 # ----------------------------------------------------------------------------- optimum

@@ -9,7 +9,6 @@ iterations) and gradients are checked on it too.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import tomllib
@@ -19,7 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import cached_runs, central_differences, kernel_values, problem_file_error, robust_mission_text
+from helpers import assert_statistic_gradients, cached_runs, problem_file_error, robust_mission_text
 
 import flexwheel_jax as fw
 import flexwheel_jax.design as fwd
@@ -130,19 +129,9 @@ def test_sample_rows_match_direct_vehicle_mechanics():
 def test_statistic_and_chance_gradients_match_central_differences(statistic):
     """The Jacobian through every sample's operating-slip and gradeability roots (implicit derivatives),
     the smoothed quantile and the CVaR, against central differences on the same fixed samples."""
-    r = runner()
-    samples = dataclasses.replace(r.data.samples, statistic_weights=np.asarray(
-        [float(s == statistic) for s in fwd.STATISTICS]))
-    data = r.data.replace(samples=samples)
-    z = np.array([0.45, 0.4, 0.5])
-    F, J, out = kernel_values(runner(), z[None], data)
-    assert bool(out["valid"][0])
-    fd = central_differences(runner(), z, data)
-    names = problem().limit_names
-    for label in ("objective", DEFORMATION, GRADEABILITY, "chance[mission_energy]"):
-        row = 0 if label == "objective" else 1 + list(r.rows).index(names.index(label))
-        np.testing.assert_allclose(J[0, row], fd[row], rtol=1e-4, atol=1e-6 * np.abs(fd[row]).max(), err_msg=label)
-    assert np.all(np.isfinite(J))
+    assert_statistic_gradients(runner(), statistic, np.array([0.45, 0.4, 0.5]),
+                               ("objective", DEFORMATION, GRADEABILITY, "chance[mission_energy]"),
+                               rtol=1e-4, atol_fraction=1e-6)
 
 
 # ----------------------------------------------------------------------------- optimum and verification
@@ -179,8 +168,8 @@ def test_verification_matches_a_plain_monte_carlo_loop():
     soils, loads = fwd.verification_samples(p.uncertainty, p.soil, p.load)
     n = loads.shape[0]
     for label, design in (("robust", result.design), ("nominal", result.robust["nominal_design"]["design"])):
-        parts = [fwd.sample_outputs(p, design, jax_take(soils, start, 500), np.asarray(loads)[start:start + 500])
-                 for start in range(0, n, 500)]
+        batch = lambda tree, start: jax.tree_util.tree_map(lambda a: np.asarray(a)[start:start + 500], tree)
+        parts = [fwd.sample_outputs(p, design, batch(soils, start), batch(loads, start)) for start in range(0, n, 500)]
         out = {k: np.concatenate([q[k] for q in parts]) for k in parts[0]}
         valid = out["valid"]
         stats = result.robust[label]
@@ -194,16 +183,11 @@ def test_verification_matches_a_plain_monte_carlo_loop():
         filled = np.where(valid, out["mission_energy"], out["mission_energy"][valid].max())
         assert stats["objective"]["mean"]["estimate"] == pytest.approx(filled.mean(), rel=1e-10)
         assert stats["objective"]["statistic"]["estimate"] == pytest.approx(
-            np.quantile(filled, 0.9, method="inverted_cdf"), rel=0.01)
+            np.quantile(filled, 0.9, method="averaged_inverted_cdf"), rel=1e-10)
     # The nominal optimum meets 8.6 mm at the nominal soil only: it exceeds it far more often.
     robust_p = result.robust["robust"]["limits"][DEFORMATION]["violation_probability"]["estimate"]
     nominal_p = result.robust["nominal"]["limits"][DEFORMATION]["violation_probability"]["estimate"]
     assert robust_p < 0.1 and nominal_p > 2 * robust_p, (robust_p, nominal_p)
-
-
-def jax_take(soils, start, count):
-    return fw.Soil(**{f.name: np.asarray(getattr(soils, f.name))[start:start + count]
-                      for f in dataclasses.fields(fw.Soil)})
 
 
 def test_result_report_json_and_figure(tmp_path):
