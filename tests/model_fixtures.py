@@ -6,6 +6,7 @@ import functools
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 import flexwheel_jax as fw
 
@@ -55,10 +56,27 @@ def outputs_fn(model: fw.Model):
     return jax.jit(fn)
 
 
+#: Lanes of the batched kernel (`batched_outputs_fn`) of the box checks and of `jacobian_fn`.
+BOX_LANES = 256
+
+
 @functools.lru_cache(maxsize=None)
 def jacobian_fn(model: fw.Model):
-    """Jitted reverse-mode Jacobian of `outputs_fn` (compiled once per process)."""
-    return jax.jit(jax.jacrev(outputs_fn(model)))
+    """Reverse-mode Jacobian of `outputs_fn` at one parameter dict (of `reference_parameters`' fields).
+
+    It is lane 0 of `batched_outputs_fn` on `BOX_LANES` copies of the point: the gradient tests then
+    share the box checks' compiled kernel (one per model, through the compilation cache across
+    processes) instead of compiling an unbatched Jacobian of their own. Plain `jax.grad` under `jit`
+    without `vmap` has its own test (test_grad.py).
+    """
+    batched = batched_outputs_fn(model)
+
+    def jacobian(params):
+        # strong float64 lanes, as the box's (a weakly typed scalar would key another compilation)
+        lanes = {k: np.broadcast_to(np.asarray(v, np.float64), (BOX_LANES,)) for k, v in params.items()}
+        return {k: v[0] for k, v in batched(lanes)[1].items()}
+
+    return jacobian
 
 
 @functools.lru_cache(maxsize=None)

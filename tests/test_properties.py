@@ -16,7 +16,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as hs
 
 import flexwheel_jax as fw
-from model_fixtures import MODELS, SOIL_FIELDS, WHEEL_FIELDS, batched_outputs_fn, jacobian_fn, outputs_fn, split
+from model_fixtures import (MODEL_FIELDS, MODELS, batched_outputs_fn, jacobian_fn, outputs_fn,
+                            reference_parameters, split)
 
 
 def box_sample(rng, count):
@@ -39,6 +40,8 @@ def box_sample(rng, count):
         gravity=rng.choice([9.81, 1.62], count),
         load=np.exp(rng.uniform(np.log(100.0), np.log(20000.0), count)),
         slip=rng.uniform(0.0, 0.95, count),
+        # every field of model_fixtures.reference_parameters, so jacobian_fn shares this kernel
+        **{f: np.full(count, float(getattr(fw.Model(), f))) for f in MODEL_FIELDS},
     )
     return {k: jnp.asarray(v) for k, v in params.items()}
 
@@ -87,15 +90,14 @@ def test_masked_gradient_of_a_batch_with_invalid_lanes_is_finite():
     phi_deg=hs.floats(20.0, 45.0), rigid=hs.booleans(),
 )
 def test_hypothesis_point_is_valid_or_explained(diameter, width, lam, load, slip, n, phi_deg, rigid):
-    params = {f: jnp.asarray(float(getattr(fw.REFERENCE_WHEEL, f))) for f in WHEEL_FIELDS}
-    params.update({f: jnp.asarray(float(getattr(fw.JLU_M1, f))) for f in SOIL_FIELDS})
+    params = reference_parameters()          # every field, so jacobian_fn below shares the box's kernel
     params.update(diameter=jnp.asarray(diameter), width=jnp.asarray(width), lam=jnp.asarray(lam),
                   n=jnp.asarray(n), phi=jnp.asarray(math.radians(phi_deg)),
                   load=jnp.asarray(load), slip=jnp.asarray(slip))
     model = MODELS["rigid-lyasko" if rigid else "flexible-lyasko"]
-    wheel, soil, load_, slip_, model = split(params, model)
+    wheel, soil, load_, slip_, traced_model = split(params, model)
     try:
-        result = fw.traction(wheel, soil, load_, slip_, model=model)
+        result = fw.traction(wheel, soil, load_, slip_, model=traced_model)
     except ValueError as error:
         message = str(error)
         assert "axle" in message or "equilibrium" in message, message

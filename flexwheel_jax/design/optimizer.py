@@ -663,22 +663,44 @@ def _infeasible(problem, options, runner, out, measure, v, started):
     names = problem.limit_names
     enabled = [k for k, name in enumerate(names) if problem.limit_value(name) is not None]
     conflicts: list[tuple[tuple[int, ...], float]] = []
+    # Every design evaluated with all limits on proves each subset of limits it meets feasible,
+    # without a solve: the phase-1 end points, then the end points of every feasible subset solve.
+    witnesses = [_limit_rows_of_valid_lanes(out, runner)]
     for size in range(1, min(len(enabled), _MAX_CONFLICT_SIZE + 1)):
         for subset in itertools.combinations(enabled, size):
             if any(set(bad) <= set(subset) for bad, _ in conflicts):
                 continue  # a superset of a conflict is not minimal
+            if _met_by_a_witness(subset, witnesses, runner.rows, options.feasibility_tolerance):
+                continue
             mask = np.zeros(len(names))
             mask[list(subset)] = 1.0
-            _, sub_measure, sub_excess = runner.phase_one(v, mask)
+            sub_out, sub_measure, sub_excess = runner.phase_one(v, mask)
             reachable = np.isfinite(sub_measure)
             if not np.any((sub_excess <= options.feasibility_tolerance) & reachable):
                 conflicts.append((subset, float(np.min(sub_excess[reachable]))))
+            else:
+                every_limit = runner.run(np.asarray(sub_out["v"]), np.zeros((runner.lanes, runner.m)),
+                                         np.ones(runner.lanes), runner.real, 1.0, 0)
+                witnesses.append(_limit_rows_of_valid_lanes(every_limit, runner))
     if not conflicts:  # every proper subset can be met: only all of them together cannot
         excess = np.max(np.maximum(np.asarray(out["F"])[:, 1:], 0.0), axis=1)
         conflicts.append((tuple(enabled), float(np.min(excess[np.isfinite(measure)]))))
     named = [dict(limits=[names[k] for k in subset], smallest_excess=excess) for subset, excess in conflicts]
     return _build_infeasible_result(problem, options, runner=runner, out=out, measure=measure, v0=v,
                                    conflicts=named, wall_time=time.perf_counter() - started)
+
+
+def _limit_rows_of_valid_lanes(out: dict, runner: _Runner) -> np.ndarray:
+    """Constraint rows g (lanes, m) of the valid real lanes of a kernel output evaluated with every limit on."""
+    keep = np.asarray(out["valid"]) & runner.real
+    return np.asarray(out["F"])[keep, 1:]
+
+
+def _met_by_a_witness(subset, witnesses, rows, tolerance) -> bool:
+    """True when some witness design meets every limit of `subset` (indices into limit_names; `rows`
+    maps each constraint row to its limit) to `tolerance`: the subset is then feasible."""
+    columns = np.isin(rows, subset)
+    return any(bool(np.any(np.all(g[:, columns] <= tolerance, axis=1))) for g in witnesses)
 
 
 class _Progress:
