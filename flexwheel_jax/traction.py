@@ -215,6 +215,9 @@ class ContactForces(NamedTuple):
 
 #: Front-arc nodes of the coarse rule on which the equilibrium sinkage iterates (docs/performance.md).
 EQUILIBRIUM_COARSE_NODES = 12
+#: Relative Newton step below which the coarse iterations stop (`roots.refined_root`; 1e-3 saves
+#: one iteration against 1e-6 at the same final accuracy, docs/performance.md).
+EQUILIBRIUM_COARSE_RTOL = 1e-3
 
 
 def equilibrium_start(static_sinkage, rebound, n):
@@ -257,10 +260,11 @@ def source_contact(static: StaticState, wheel: Wheel, soil: Soil, load, slip, mo
 
         upper = jnp.maximum(wheel.radius - static.deformation, 0.0)
         guess = jnp.minimum(equilibrium_start(static.sinkage, wheel.rebound, soil.n), 0.9 * upper)
-        # Newton on the coarse rule's residual until its step is below 1e-6 of z' (the next
-        # iterate is then exact to ~1e-12), then one step of the full rule's (`refined_root`).
+        # Newton on the coarse rule's residual until its step is below 1e-3 of z' (the next
+        # iterate is then within ~1e-6 of the coarse root, which is within ~1e-10 of the full
+        # rule's), then one step of the full rule's, which squares that to ~1e-12 (`refined_root`).
         sinkage, info = refined_root(residual, lambda z: residual(z, coarse), jnp.zeros_like(upper), upper, guess,
-                                     coarse_rtol=1e-6)
+                                     coarse_rtol=EQUILIBRIUM_COARSE_RTOL)
     forces = _contact(static, wheel, soil, slip, sinkage, setup)
     if model.sinkage == "equilibrium":
         flag = equilibrium_flags(info, forces["vertical"], load)
