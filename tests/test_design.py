@@ -357,6 +357,21 @@ def test_infeasible_pair_of_limits_report():
         assert fwd.optimize(problem.replace(limits=limits), OPTIONS).feasible
 
 
+def test_a_witness_design_proves_a_subset_of_limits_feasible():
+    """The infeasibility search skips the solve of a subset some evaluated design already meets."""
+    from flexwheel_jax.design.optimizer import _met_by_a_witness
+
+    rows = np.array([0, 1, 1, 2])                     # constraint rows of limits 0, 1 (two rows), 2
+    witnesses = [np.array([[-0.1, 0.2, -0.3, -0.5],   # meets limits 0 and 2, not 1 (its first row)
+                           [0.3, -0.1, -0.2, 0.4]])]  # meets limit 1 (both rows) only
+    assert _met_by_a_witness((0, 2), witnesses, rows, 1e-7)
+    assert _met_by_a_witness((1,), witnesses, rows, 1e-7)
+    assert not _met_by_a_witness((0, 1), witnesses, rows, 1e-7)   # no single design meets both
+    assert not _met_by_a_witness((1, 2), witnesses, rows, 1e-7)
+    assert _met_by_a_witness((0, 1), witnesses, rows, 0.3)         # within a looser tolerance
+    assert not _met_by_a_witness((0,), [np.zeros((0, 4))], rows, 1e-7)   # no valid design: no proof
+
+
 def test_no_valid_design_report():
     result = fwd.optimize(fwd.load_problem(DATA / "no_valid_design.toml"), OPTIONS)
     assert result.status == "no valid design" and not result.feasible
