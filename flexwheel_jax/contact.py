@@ -40,7 +40,7 @@ import numpy as np
 from jaxtyping import Array
 
 from .geometry import sin_small
-from .quadrature import FRONT_GRADING, ArcRule, arc_rule, segment_nodes
+from .quadrature import FRONT_GRADING, ArcRule, arc_rule, node_sum, segment_nodes
 from .soil_mechanics import positive_power
 
 __all__ = [
@@ -85,7 +85,7 @@ def arc_support(edge_cos, edge_sin, length, rule: ArcRule, modulus, radius, n) -
     """integral_{theta_c}^{theta_edge} sigma cos t dt (Pa·rad): the arc support of Eq. 11 / B* r."""
     points = arc_points(edge_cos, edge_sin, length, rule)
     sigma = _reduced_stress(points, modulus, radius, n)
-    return length * jnp.sum(rule.singular * sigma * points.cos_t, axis=-1)
+    return length * node_sum(rule.singular * sigma * points.cos_t)
 
 
 class ContactRule(NamedTuple):
@@ -181,7 +181,7 @@ def contact_sums(front_edge, rear_edge, slip, radius, modulus, n, c, tan_phi, K,
     mobilisation = 1.0 - jnp.exp(-displacement / K[..., None])
     normal = (length * rule.singular) * sigma
     shear = (length * rule.smooth) * (c[..., None] * mobilisation) + tan_phi[..., None] * (normal * mobilisation)
-    total = lambda f: jnp.sum(f, axis=-1)
+    total = node_sum
     return ContactSums(
         normal_sin=total(rho * normal * points.sin_t),
         normal_cos=total(normal * points.cos_t),

@@ -41,7 +41,20 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
-__all__ = ["DEFAULT_NODES", "ArcRule", "arc_rule", "gauss_legendre", "segment_nodes", "singular_weights"]
+__all__ = ["DEFAULT_NODES", "ArcRule", "arc_rule", "gauss_legendre", "node_sum", "segment_nodes", "singular_weights"]
+
+def node_sum(values):
+    """Sum over the trailing (quadrature node) axis, as a product with a vector of ones.
+
+    The same as `jnp.sum(values, axis=-1)` up to the order of the additions. Written as a
+    `dot` on purpose: for a `reduce` over a short trailing axis, XLA's CPU backend builds a
+    YNNPACK fusion that made a flat, vmapped evaluation of the contact about 2.5x slower
+    (equilibrium sinkage: 7.6 -> 2.9 us per point, lyasko 1.27 -> 0.83 us; column-by-column
+    additions and a pairwise tree were measured too: docs/performance.md).
+    """
+    values = jnp.asarray(values)
+    return values @ jnp.ones(values.shape[-1], values.dtype)
+
 
 #: Default number of nodes on the front arc; the rear and static arcs use `segment_nodes`
 #: (chosen by measurement: see docs/performance.md, "Accuracy against node counts").

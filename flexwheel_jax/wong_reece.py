@@ -48,7 +48,7 @@ from . import status as st
 from .contact import _log_near_one, _points
 from .geometry import EdgeAngle, edge_from_angle
 from .params import Soil, Wheel
-from .quadrature import DEFAULT_NODES, FRONT_GRADING, arc_rule
+from .quadrature import DEFAULT_NODES, FRONT_GRADING, arc_rule, node_sum
 from .roots import refined_root
 from .static import StaticState, rigid_balance
 from .soil_mechanics import positive_power, safe_power
@@ -132,7 +132,7 @@ def wong_reece_sums(theta1, slip, radius, shear_r, modulus, n, c, tan_phi, K, ra
     rear_tau = col(max_angle) * (cohesion_w * rear_mob + col(tan_phi) * normal_w * rear_mob)
     front_sigma = col(front_length) * normal_w
     rear_sigma = col(max_angle) * normal_w
-    total = lambda f, r: jnp.sum(f + r, axis=-1)
+    total = lambda f, r: node_sum(f + r)
     return dict(
         normal_cos=total(front_sigma * front.cos_t, rear_sigma * rear_cos),
         normal_sin=total(front_sigma * front.sin_t, rear_sigma * rear_sin),
