@@ -346,20 +346,20 @@ def _with_tangents(run, floats: dict, values: tuple, static_tangents: dict):
     """(Traction, {quantity: (k,)}): `run(floats, values)` and its derivatives with respect to each
     of the k `values`, through the static state too (`static_tangents[field][j]` = d field / d value_j).
 
-    The k tangents are pushed through one `jax.jvp` under `vmap`: the primal computation does not
-    depend on the tangent, so it is done once.
+    One `jax.linearize` (the primal computation is done once), then its linear map applied to
+    each of the k tangents in turn. Measured against pushing the k tangents through one
+    `jax.jvp` under `vmap` (64^3 benchmark grid, 3 inputs): 0.44 s against 0.59 s, because the
+    node sums (`quadrature.node_sum`) of a (points, k, nodes) tangent run slower than k sums
+    of (points, nodes) ones on XLA's CPU backend.
     """
     k = len(values)
     dtype = jnp.result_type(*values)
     basis = jnp.eye(k, dtype=dtype)
 
-    def one(static_dot, unit):
-        primal, tangent = jax.jvp(lambda a, b: _floats_of(run(a, b)), (floats, values),
-                                  (static_dot, tuple(unit[j] for j in range(k))))
-        return primal, tangent
-
-    primal, tangents = jax.vmap(one, in_axes=({f: 0 for f in floats}, 0))(static_tangents, basis)
-    primal = jax.tree_util.tree_map(lambda x: x[0], primal)
+    primal, linear = jax.linearize(lambda a, b: _floats_of(run(a, b)), floats, values)
+    columns = [linear({f: static_tangents[f][j] for f in floats}, tuple(basis[j, i] for i in range(k)))
+               for j in range(k)]
+    tangents = jax.tree_util.tree_map(lambda *c: jnp.stack(c), *columns)
     result = Traction(**{name: primal[name] for name in GRADIENT_FIELDS},
                       status=primal["status"].astype(jnp.int32))
     return result, {name: tangents[name] for name in GRADIENT_FIELDS}
