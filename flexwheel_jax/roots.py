@@ -170,7 +170,8 @@ def refined_root(
         coarse_rtol, coarse_atol: stopping step of the coarse iterations (relative, absolute).
 
     Returns:
-        The root and a `RootInfo` of the coarse solve (bracketed, converged; steps of the
+        The root and a `RootInfo`: bracketed (the coarse solve found a root and the full
+        residual's Newton step from it stays within `upper`), converged and steps (of the
         coarse iterations). Callers check the final residual where they need to (a coarse
         residual too far from the fine one leaves it above its rounding level).
     """
@@ -186,8 +187,11 @@ def refined_root(
         x = jax.lax.stop_gradient(x)
         fx, slope = jax.jvp(f, (x,), (jnp.ones_like(x),))
         step = fx / jnp.where(slope > 0, slope, 1.0)
-        x = jnp.where(info.bracketed, jnp.clip(x - step, lower, upper), upper)
-        aux = jnp.stack([info.bracketed.astype(dtype), info.converged.astype(dtype), info.steps.astype(dtype)])
+        # A coarse iterate accepted near `upper` by its small step while the full residual's root
+        # lies beyond `upper`: the full Newton step says so, and there is no root in the bracket.
+        bracketed = info.bracketed & (x - step <= upper)
+        x = jnp.where(bracketed, jnp.clip(x - step, lower, upper), upper)
+        aux = jnp.stack([bracketed.astype(dtype), info.converged.astype(dtype), info.steps.astype(dtype)])
         return x, aux
 
     root, aux = jax.lax.custom_root(residual, guess, solve, _tangent_solve, has_aux=True)

@@ -183,10 +183,10 @@ def wong_reece_contact(static: StaticState, wheel: Wheel, soil: Soil, load, slip
 
     log_upper = jnp.full_like(radius * load, math.log(_HALF_PI))
     guess = jnp.log(jnp.clip(start_angle(static.entry_angle, ratio, soil.n), 1e-6, _HALF_PI))
-    # Coarse iterations stop at a 1e-5 log step (the next iterate is exact to ~1e-10); the full
-    # rule's Newton step absorbs that and the coarse rule's error (~1e-9 at 12 nodes).
+    # Coarse iterations stop at a 1e-3 log step (the next iterate is within ~1e-6); the full
+    # rule's Newton step squares that and absorbs the coarse rule's error (~1e-9 at 12 nodes).
     log_theta1, info = refined_root(residual, lambda x: residual(x, coarse_rule), log_upper - _LOG_BRACKET,
-                                    log_upper, guess, coarse_atol=max(1e-5, 1e3 * float(jnp.finfo(dtype).eps)))
+                                    log_upper, guess, coarse_atol=max(1e-3, 1e3 * float(jnp.finfo(dtype).eps)))
     theta1 = jnp.exp(log_theta1)
     s = sums(theta1)
     edge_cos, edge_sin, half_sin = edge_from_angle(theta1)
