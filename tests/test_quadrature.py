@@ -85,3 +85,17 @@ def test_graded_rule_weights_are_differentiable_in_the_exponent():
         return rule.singular @ rule.s**2          # integral s^(n+2) = 1/(n+3)
 
     assert float(jax.grad(integral)(jnp.asarray(1.03))) == pytest.approx(-1.0 / 4.03**2, rel=1e-10)
+
+
+@pytest.mark.parametrize("shape", [(7,), (3, 32), (2, 5, 18)])
+def test_node_sum_is_the_sum_over_the_trailing_axis(shape):
+    """`node_sum` (a product with ones, for XLA's CPU backend) against jnp.sum, values and derivative."""
+    from flexwheel_jax.quadrature import node_sum
+
+    values = jnp.asarray(np.random.default_rng(len(shape)).normal(size=shape))
+    np.testing.assert_allclose(np.asarray(jax.jit(node_sum)(values)), np.sum(np.asarray(values), axis=-1),
+                               rtol=1e-13, atol=1e-13)
+    weights = jnp.linspace(0.5, 1.5, shape[-1])
+    grad = jax.grad(lambda v: jnp.sum(node_sum(v * weights) ** 2))(values)
+    expected = 2.0 * np.sum(np.asarray(values * weights), axis=-1, keepdims=True) * np.asarray(weights)
+    np.testing.assert_allclose(np.asarray(grad), expected, rtol=1e-12)
