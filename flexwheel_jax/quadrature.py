@@ -43,7 +43,8 @@ from jaxtyping import Array, ArrayLike, Float
 
 __all__ = ["DEFAULT_NODES", "ArcRule", "arc_rule", "gauss_legendre", "node_sum", "segment_nodes", "singular_weights"]
 
-def node_sum(values):
+
+def node_sum(values: Float[ArrayLike, "... nodes"]) -> Float[Array, "..."]:
     """Sum over the trailing (quadrature node) axis, as a product with a vector of ones.
 
     The same as `jnp.sum(values, axis=-1)` up to the order of the additions. Written as a

@@ -261,8 +261,9 @@ def source_contact(static: StaticState, wheel: Wheel, soil: Soil, load, slip, mo
         upper = jnp.maximum(wheel.radius - static.deformation, 0.0)
         guess = jnp.minimum(equilibrium_start(static.sinkage, wheel.rebound, soil.n), 0.9 * upper)
         # Newton on the coarse rule's residual until its step is below 1e-3 of z' (the next
-        # iterate is then within ~1e-6 of the coarse root, which is within ~1e-10 of the full
-        # rule's), then one step of the full rule's, which squares that to ~1e-12 (`refined_root`).
+        # iterate is then within ~1e-6 of the coarse root, which is within 1e-8 of the full rule's
+        # over the design box, 1e-10 on the benchmark grid), then one step of the full rule's,
+        # which squares that distance to ~1e-12 (`refined_root`).
         sinkage, info = refined_root(residual, lambda z: residual(z, coarse), jnp.zeros_like(upper), upper, guess,
                                      coarse_rtol=EQUILIBRIUM_COARSE_RTOL)
     forces = _contact(static, wheel, soil, slip, sinkage, setup)
