@@ -181,13 +181,12 @@ def contact_sums(front_edge, rear_edge, slip, radius, modulus, n, c, tan_phi, K,
     mobilisation = 1.0 - jnp.exp(-displacement / K[..., None])
     normal = (length * rule.singular) * sigma
     shear = (length * rule.smooth) * (c[..., None] * mobilisation) + tan_phi[..., None] * (normal * mobilisation)
-    total = node_sum
     return ContactSums(
-        normal_sin=total(rho * normal * points.sin_t),
-        normal_cos=total(normal * points.cos_t),
-        shear_cos=total(shear * points.cos_t),
-        shear=total(shear),
-        shear_sin=total(rho * shear * points.sin_t),
+        normal_sin=node_sum(rho * normal * points.sin_t),
+        normal_cos=node_sum(normal * points.cos_t),
+        shear_cos=node_sum(shear * points.cos_t),
+        shear=node_sum(shear),
+        shear_sin=node_sum(rho * shear * points.sin_t),
     )
 
 

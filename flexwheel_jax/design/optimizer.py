@@ -325,6 +325,12 @@ class _Runner:
         self.evaluations += int(np.asarray(out["evals"]).sum())
         return out
 
+    def evaluate(self, v, active=None, limit_values=None):
+        """One evaluation at v (no iterations, zero multipliers) on the `active` lanes (default: the real ones)."""
+        active = self.real if active is None else active
+        return self.run(v, np.zeros((self.lanes, self.m)), np.ones(self.lanes), active, 1.0, 0,
+                        limit_values=limit_values)
+
     def limit_slopes(self, v_lane, limit_values_lane) -> np.ndarray:
         """dg_j/dL_k(j) of every row with respect to its own limit, by central differences of the
         compiled functions (all limits stepped at once: each row depends on its own limit only)."""
@@ -334,8 +340,7 @@ class _Runner:
         limits = np.broadcast_to(values, (self.lanes, values.size)).copy()
         limits[0] += step
         limits[1] -= step
-        out = self.run(lanes, np.zeros((self.lanes, self.m)), np.ones(self.lanes), np.ones(self.lanes, bool),
-                       1.0, 0, limit_values=limits)
+        out = self.evaluate(lanes, np.ones(self.lanes, bool), limit_values=limits)
         F = np.asarray(out["F"])
         self.evaluations -= self.lanes         # bookkeeping, not part of the optimisation's cost
         mask = np.asarray(self.data.limit_mask)[self.rows] > 0
@@ -367,8 +372,7 @@ def warm_up(problem: Problem, options: Optional[Options] = None) -> float:
     started = time.perf_counter()
     runner = _Runner(problem, options)
     z = np.full((runner.lanes, 3), 0.5)
-    runner.run(np.arcsin(np.sqrt(z)), np.zeros((runner.lanes, runner.m)), np.ones(runner.lanes),
-               np.ones(runner.lanes, bool), 1.0, 0)
+    runner.evaluate(np.arcsin(np.sqrt(z)), np.ones(runner.lanes, bool))
     if problem.uncertainty is not None and options.verify:    # the nominal solve and the verification's kernel
         warm_up(nominal_problem(problem), options)
         soils, loads = draw_samples(problem.uncertainty, problem.soil, problem.load, count=1)
@@ -401,13 +405,13 @@ def evaluate_designs(problem: Problem, designs, options: Optional[Options] = Non
     flat = designs.reshape(-1, 3)
     v_all = np.arcsin(np.sqrt(scaled_design(problem, flat)))
     lanes, count = runner.lanes, flat.shape[0]
-    zeros, ones, every = np.zeros((lanes, runner.m)), np.ones(lanes), np.ones(lanes, bool)
+    every = np.ones(lanes, bool)
     F_parts, q_parts = [], []
     for start in range(0, count, lanes):
         v = np.zeros((lanes, 3))
         chunk = v_all[start:start + lanes]
         v[: len(chunk)] = chunk
-        out = runner.run(v, zeros, ones, every, 1.0, 0)
+        out = runner.evaluate(v, every)
         F_parts.append(np.asarray(out["F"])[: len(chunk)])
         q_parts.append({k: np.asarray(a)[: len(chunk)] for k, a in out["q"].items()})
     F = np.concatenate(F_parts) if F_parts else np.zeros((0, 1 + runner.m))
@@ -543,7 +547,7 @@ def _optimize(problem, options, runner, bar, started, z0=None, per_lane=False):
     v = np.arcsin(np.sqrt(z0))
 
     # Objective scale S from the starts (one evaluation each).
-    out = runner.run(v, np.zeros((lanes, m)), np.ones(lanes), runner.real, 1.0, 0)
+    out = runner.evaluate(v)
     valid0 = np.asarray(out["valid"]) & runner.real
     if not valid0.any():
         return _build_invalid_result(problem, out, runner, options, time.perf_counter() - started)
@@ -679,9 +683,7 @@ def _infeasible(problem, options, runner, out, measure, v, started):
             if not np.any((sub_excess <= options.feasibility_tolerance) & reachable):
                 conflicts.append((subset, float(np.min(sub_excess[reachable]))))
             else:
-                every_limit = runner.run(np.asarray(sub_out["v"]), np.zeros((runner.lanes, runner.m)),
-                                         np.ones(runner.lanes), runner.real, 1.0, 0)
-                witnesses.append(_limit_rows_of_valid_lanes(every_limit, runner))
+                witnesses.append(_limit_rows_of_valid_lanes(runner.evaluate(np.asarray(sub_out["v"])), runner))
     if not conflicts:  # every proper subset can be met: only all of them together cannot
         excess = np.max(np.maximum(np.asarray(out["F"])[:, 1:], 0.0), axis=1)
         conflicts.append((tuple(enabled), float(np.min(excess[np.isfinite(measure)]))))
