@@ -367,7 +367,36 @@ def bench_memory(args):
 
 # ----------------------------------------------------------------------------- report
 TARGETS = dict(forward_rate=1_000_000, scipy_ratio=1500, accuracy=1e-8, gradient_cost=3.0, compile_s=10.0,
-               mission_optimum_s=2.0, pareto_front_s=10.0)
+               mission_optimum_s=2.0, pareto_front_s=10.0, size_wheel_cold_s=10.0, size_wheel_warm_s=3.0,
+               predict_warm_s=2.0)
+
+#: The whole-process runs of `bench_processes`: (label, command after the Python executable).
+PROCESSES = (("size_wheel", [str(HERE.parent / "optimize" / "size_wheel.py"), "--quiet"]),
+             ("predict", ["-m", "flexwheel_jax.cli", "predict"]))
+
+
+def bench_processes(args):
+    """Whole-process wall times of `optimize/size_wheel.py` and `flexwheel predict`: a fresh cache
+    directory (cold: compilation and export), then the same command again (warm: both caches)."""
+    import tempfile
+
+    out = {}
+    for label, command in PROCESSES:
+        with tempfile.TemporaryDirectory() as cache, tempfile.TemporaryDirectory() as outputs:
+            env = dict(os.environ, FLEXWHEEL_CACHE_DIR=cache, MPLBACKEND="Agg")
+            env.pop("JAX_NUM_CPU_DEVICES", None)           # as a user starts them
+            extra = ["--json", str(Path(outputs) / "r.json"), "--plot", str(Path(outputs) / "r.png")] \
+                if label == "size_wheel" else []
+            times = []
+            for _ in range(2):
+                started = time.perf_counter()
+                proc = subprocess.run([sys.executable] + command + extra, capture_output=True, text=True, env=env,
+                                      timeout=1800)
+                times.append(time.perf_counter() - started)
+                if proc.returncode != 0:
+                    return dict(error=f"{label}: {proc.stderr[-2000:]}")
+            out[label] = dict(cold_s=times[0], warm_s=times[1])
+    return out
 
 
 MISSION = HERE.parent / "optimize" / "problems" / "pressurized_rover_mission.toml"
@@ -456,6 +485,17 @@ def table(res) -> str:
              f"points, {mission['front_evaluations']} design evaluations)", f"< {TARGETS['pareto_front_s']:.0f} s",
              mark(mission["front_s"] < TARGETS["pareto_front_s"])),
         ]
+    processes = res.get("processes")
+    if processes and "error" not in processes:
+        sw, pr = processes["size_wheel"], processes["predict"]
+        rows += [
+            ("python optimize/size_wheel.py, cold", f"{sw['cold_s']:.1f} s whole process, fresh cache",
+             f"<= {TARGETS['size_wheel_cold_s']:.0f} s", mark(sw["cold_s"] <= TARGETS["size_wheel_cold_s"])),
+            ("python optimize/size_wheel.py, warm", f"{sw['warm_s']:.1f} s whole process, second run",
+             f"<= {TARGETS['size_wheel_warm_s']:.0f} s", mark(sw["warm_s"] <= TARGETS["size_wheel_warm_s"])),
+            ("flexwheel predict, warm", f"{pr['warm_s']:.1f} s whole process, second run (cold {pr['cold_s']:.1f} s)",
+             f"<= {TARGETS['predict_warm_s']:.0f} s", mark(pr["warm_s"] <= TARGETS["predict_warm_s"])),
+        ]
     mem = res.get("memory")
     if mem and "peak_rss_mb" in mem:
         rows.append((f"peak memory, {res['config']['grid']}^3 sweep",
@@ -510,6 +550,9 @@ def main(args):
         res["mission"] = bench_mission(args)
         print(f"  mission: optimum {res['mission']['optimum_s']:.2f} s, front {res['mission']['front_s']:.1f} s",
               flush=True)
+    if not args.quick:
+        res["processes"] = bench_processes(args)
+        print(f"  whole processes: {res['processes']}", flush=True)
     if not args.no_memory:
         res["memory"] = bench_memory(args)
     res["load_average_after"] = load_average()

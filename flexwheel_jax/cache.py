@@ -10,6 +10,9 @@ Where: ``$FLEXWHEEL_CACHE_DIR`` if set, else ``$XDG_CACHE_HOME/flexwheel_jax/xla
 empty) disables it. The cache holds compiled XLA executables keyed by the computation, the
 JAX version and the machine: it never changes results, and deleting the directory is always
 safe (the next run compiles again).
+
+Its subdirectory ``exported/`` holds the lowered kernels of `flexwheel_jax.kernel_store`, so a
+warm run skips tracing and lowering as well as compilation.
 """
 
 from __future__ import annotations
@@ -17,11 +20,13 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-__all__ = ["ENVIRONMENT_VARIABLE", "cache_directory", "enable_compilation_cache"]
+__all__ = ["ENVIRONMENT_VARIABLE", "EXPORTED_SUBDIRECTORY", "cache_directory", "enable_compilation_cache"]
 
 #: The environment variable that moves (a path) or disables (off/0/none/false/empty) the cache.
 ENVIRONMENT_VARIABLE = "FLEXWHEEL_CACHE_DIR"
 _OFF = {"", "0", "off", "none", "false", "no"}
+#: Subdirectory of the cache with the exported (lowered) kernels of `flexwheel_jax.kernel_store`.
+EXPORTED_SUBDIRECTORY = "exported"
 
 
 def cache_directory() -> Path | None:
@@ -34,7 +39,8 @@ def cache_directory() -> Path | None:
 
 
 def enable_compilation_cache(min_compile_seconds: float = 0.5) -> Path | None:
-    """Switch JAX's persistent compilation cache on in `cache_directory()` (None: left off).
+    """Switch JAX's persistent compilation cache on in `cache_directory()` (None: left off), and
+    the store of exported kernels in its ``exported/`` subdirectory (`kernel_store.enable`).
 
     Kernels that compiled in under `min_compile_seconds` are not stored (they are cheaper to
     compile than to read). A directory that cannot be created leaves the cache off with a
@@ -56,4 +62,7 @@ def enable_compilation_cache(min_compile_seconds: float = 0.5) -> Path | None:
     jax.config.update("jax_compilation_cache_dir", str(path))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", float(min_compile_seconds))
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    from . import kernel_store
+
+    kernel_store.enable(path / EXPORTED_SUBDIRECTORY)
     return path

@@ -32,6 +32,7 @@ from jaxtyping import Array, ArrayLike
 from . import status as st
 from .contact import ContactRule, contact_rule, contact_sums, flat_shear, front_displacement_at_flat
 from .geometry import edge_from_height
+from .kernel_store import StoredJit
 from .model import Model, as_model, contact_family
 from .params import Soil, Wheel, canonicalize, is_concrete, validate_inputs
 from .quadrature import DEFAULT_NODES
@@ -335,6 +336,19 @@ def traction_point(wheel: Wheel, soil: Soil, load, slip, model: Model | None = N
     return dataclasses.replace(result, status=result.status | jnp.where(ok, 0, st.INVALID_INPUT).astype(jnp.int32))
 
 
+_TRACTION_MAPS: dict[int, StoredJit] = {}
+
+
+def _traction_map(nodes: int) -> StoredJit:
+    """`traction_point` element-wise over broadcast inputs, one jitted kernel per node setting, whose
+    lowered kernels persist between processes when the scripts enable the store (`kernel_store`)."""
+    if nodes not in _TRACTION_MAPS:
+        _TRACTION_MAPS[nodes] = StoredJit(
+            lambda *args: broadcast_map(lambda w, s, l, i, m: traction_point(w, s, l, i, m, nodes), args),
+            "traction", static_key=nodes)
+    return _TRACTION_MAPS[nodes]
+
+
 def traction(wheel: Wheel, soil: Soil, load: ArrayLike, slip: ArrayLike, *,
              model: Model | None = None, nodes: int = DEFAULT_NODES, check: bool = True) -> Traction:
     """Traction performance of a wheel on soil at a load and slip.
@@ -361,8 +375,7 @@ def traction(wheel: Wheel, soil: Soil, load: ArrayLike, slip: ArrayLike, *,
     eager = check and is_concrete(wheel, soil, load, slip, model)
     if eager:
         validate_inputs(wheel, soil, load, slip, model)
-    result = broadcast_map(lambda w, s, l, i, m: traction_point(w, s, l, i, m, nodes),
-                           (wheel, soil, load, slip, model))
+    result = _traction_map(nodes)(wheel, soil, load, slip, model)
     if eager:
         st.raise_for_status(result.status, f"traction ({model.label})")
     return result

@@ -39,6 +39,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from ..kernel_store import StoredJit
 from ..model import Model
 from ..params import Soil, Wheel
 from ..quadrature import DEFAULT_NODES
@@ -50,7 +51,7 @@ from .robust import SampleData, mission_sample_values, robust_functions, sample_
 
 __all__ = ["DesignData", "ModelConfig", "prepare", "limit_rows", "problem_rows", "design_quantities",
            "mission_design_quantities", "sample_quantities", "mission_sample_quantities", "placeholders",
-           "scaled_functions", "functions_and_jacobian"]
+           "scaled_functions", "functions_and_jacobian", "stored_kernel"]
 
 
 @jax.tree_util.register_dataclass
@@ -103,6 +104,14 @@ class ModelConfig:
 
     nodes: int = DEFAULT_NODES
     mass_fn: Optional[Callable] = None
+
+
+def stored_kernel(fn: Callable, name: str, config: ModelConfig, static_key: tuple = ()) -> Callable:
+    """`jax.jit(fn)` whose lowered kernels persist between processes (`kernel_store.StoredJit`), unless
+    the problem's mass model is a Python function (its code is not part of the store's key)."""
+    if config.mass_fn is not None:
+        return jax.jit(fn)
+    return StoredJit(fn, name, static_key=(config.nodes,) + tuple(static_key))
 
 
 def prepare(problem: Problem, objective_scale: float = 1.0, nodes: int = DEFAULT_NODES,

@@ -57,7 +57,8 @@ import numpy as np
 import optax
 
 from ..quadrature import DEFAULT_NODES
-from .evaluate import ModelConfig, functions_and_jacobian, placeholders, prepare, problem_rows, scaled_functions
+from .evaluate import (ModelConfig, functions_and_jacobian, placeholders, prepare, problem_rows, scaled_functions,
+                       stored_kernel)
 from .problem import (CHANCE_LOWER, LIMIT_UNITS, LIMITS, LOWER_LIMITS, OBJECTIVE_UNITS, Problem, display_unit,
                       is_lower_limit, limit_kind)
 from .report import (DesignResult, bound_multipliers, display_objective, limit_multipliers, limit_quantity,
@@ -255,7 +256,8 @@ def _kernel(config: ModelConfig, memory_size: int, path_length: int) -> Callable
         keys = ("v", "it", "evals", "F", "J", "q", "valid", "path", "phi", "gmax")
         return {k: final[k] for k in keys}
 
-    kernel = jax.jit(jax.vmap(solve, in_axes=(0, 0, 0, 0, 0, None, None, None, None)))
+    kernel = stored_kernel(jax.vmap(solve, in_axes=(0, 0, 0, 0, 0, None, None, None, None)), "optimizer", config,
+                           (memory_size, path_length))
     _KERNELS[key] = kernel
     return kernel
 
@@ -474,7 +476,7 @@ def evaluate_values(problem: Problem, designs, options: Optional[Options] = None
             F, q = scaled_functions(z, d, config)
             finite = jnp.all(jnp.isfinite(F))
             return jnp.where(jnp.isfinite(F), F, 0.0), dict(q, valid=q["valid"] & finite)
-        _VALUE_KERNELS[config] = jax.jit(jax.vmap(one, in_axes=(0, None)))
+        _VALUE_KERNELS[config] = stored_kernel(jax.vmap(one, in_axes=(0, None)), "values", config)
     z = scaled_design(problem, np.asarray(designs, float).reshape(-1, 3))
     F, q = _in_chunks(_VALUE_KERNELS[config], np.asarray(z, data.lower.dtype), data)
     constraints = F[:, 1:]

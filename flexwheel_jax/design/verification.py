@@ -40,7 +40,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..quadrature import DEFAULT_NODES
-from .evaluate import ModelConfig, mission_sample_quantities, prepare, sample_quantities
+from .evaluate import ModelConfig, mission_sample_quantities, prepare, sample_quantities, stored_kernel
 from .problem import CHANCE_LOWER, LIMIT_UNITS, Problem, chance_name
 from .robust import mission_sample_values, sample_values
 from .statistics import cvar_interval, mean_interval, probability_interval, quantile_interval
@@ -101,7 +101,7 @@ def _kernel(config: ModelConfig, mission: bool) -> Callable:
             finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(v).reshape(v.shape[0], -1), axis=1)
                                         for v in values.values()]), 0)
             return dict(values, valid=q["valid"] & finite, status=q["status"])
-        _KERNELS[key] = jax.jit(outputs)
+        _KERNELS[key] = stored_kernel(outputs, "verification", config, (mission,))
     return _KERNELS[key]
 
 

@@ -1,0 +1,167 @@
+"""Exported kernels on disk (`jax.export`): a warm run skips tracing and lowering.
+
+The persistent compilation cache (`flexwheel_jax.cache`) keeps XLA's compiled kernels, but a
+new process still traces and lowers every kernel before it can look the compiled one up:
+2-10 s for the optimiser's kernels, 0.5-2 s per model family (docs/performance.md). A
+`StoredJit` keeps, beside that cache, each argument signature's lowered kernel as a
+serialized `jax.export.Exported`. A later process deserializes it (milliseconds), lowers
+only a call to it, and finds the compiled kernel in the compilation cache.
+
+Key of an entry: the kernel's name and static key, the argument tree (with its static
+fields, e.g. a `Model`'s choices) and every leaf's shape, dtype and weak type, the jax,
+jaxlib and optax versions, the x64 and dtype-promotion settings, and a hash of the library's source
+files. Any change to the library therefore writes new entries; old ones are never read
+again, and deleting the directory is always safe.
+
+The store is on only after `enable(path)`, which `cache.enable_compilation_cache()` calls
+(the scripts and the command line, never the library on import). Off, or under a trace
+(inside `jit`/`vmap`/`grad`), a `StoredJit` is the plain `jax.jit` of its function; the
+numbers are the same either way (the same StableHLO, compiled by the same XLA).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import pickle
+import tempfile
+import warnings
+from pathlib import Path
+from typing import Callable, Hashable
+
+import jax
+import jaxlib
+import optax
+
+__all__ = ["StoredJit", "enable", "disable", "directory"]
+
+_DIRECTORY: Path | None = None
+_SOURCE_HASH: str | None = None
+_typeof = getattr(jax, "typeof", None) or jax.core.get_aval      # jax.typeof from jax 0.4.36 on
+
+
+def enable(path: Path | str) -> Path | None:
+    """Store exported kernels in `path` (created if needed); returns it, or None (with a warning)
+    when the directory cannot be created."""
+    global _DIRECTORY
+    path = Path(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        warnings.warn(f"exported-kernel store disabled: cannot create {path} ({error})", stacklevel=2)
+        _DIRECTORY = None
+        return None
+    _DIRECTORY = path
+    return path
+
+
+def disable() -> None:
+    """Switch the store off (kernels are traced and lowered in every process again)."""
+    global _DIRECTORY
+    _DIRECTORY = None
+
+
+def directory() -> Path | None:
+    """The store's directory, or None when it is off."""
+    return _DIRECTORY
+
+
+def _source_hash() -> str:
+    """sha256 of every source file of the package (path and bytes), computed once per process."""
+    global _SOURCE_HASH
+    if _SOURCE_HASH is None:
+        package = Path(__file__).resolve().parent
+        digest = hashlib.sha256()
+        for file in sorted(package.rglob("*.py")):
+            digest.update(file.relative_to(package).as_posix().encode())
+            digest.update(file.read_bytes())
+        _SOURCE_HASH = digest.hexdigest()
+    return _SOURCE_HASH
+
+
+def _signature(leaf) -> str:
+    """shape, dtype and weak type of one argument leaf (what the exported kernel's input must match)."""
+    aval = _typeof(leaf)
+    return f"{aval.shape}:{aval.dtype}:{int(getattr(aval, 'weak_type', False))}"
+
+
+class StoredJit:
+    """`jax.jit(fn)` whose lowered kernels persist on disk between processes (module docstring).
+
+    Args:
+        fn: a function of pytree arguments returning a pytree of arrays. Every argument is traced
+            (static values belong in the pytree structure or in `static_key`).
+        name: a label for the entries' file names.
+        static_key: anything hashable and `repr`-stable that `fn` closes over and that changes
+            its computation (node counts, option values).
+    """
+
+    def __init__(self, fn: Callable, name: str, static_key: Hashable = ()):
+        self.fn = fn
+        self.name = name
+        self.static_key = static_key
+        self.jitted = jax.jit(fn)
+        self._calls: dict[str, tuple] = {}
+
+    def __call__(self, *args):
+        if _DIRECTORY is None:
+            return self.jitted(*args)
+        leaves, in_tree = jax.tree_util.tree_flatten(args)
+        if any(isinstance(leaf, jax.core.Tracer) for leaf in leaves):
+            return self.jitted(*args)
+        key = self._key(in_tree, leaves)
+        if key not in self._calls:
+            self._calls[key] = self._load_or_export(key, leaves, in_tree)
+        out_tree, call = self._calls[key]
+        return jax.tree_util.tree_unflatten(out_tree, call(*leaves))
+
+    def _key(self, in_tree, leaves) -> str:
+        parts = [self.name, repr(self.static_key), str(in_tree), ";".join(map(_signature, leaves)),
+                 jax.__version__, jaxlib.__version__, optax.__version__,
+                 str(jax.config.jax_enable_x64), str(jax.config.jax_numpy_dtype_promotion),
+                 jax.default_backend(), _source_hash()]
+        return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:32]
+
+    def _flat(self, in_tree, box: dict) -> Callable:
+        def flat(*leaves):
+            out = self.fn(*jax.tree_util.tree_unflatten(in_tree, list(leaves)))
+            out_leaves, box["out_tree"] = jax.tree_util.tree_flatten(out)
+            return out_leaves
+        return flat
+
+    def _load_or_export(self, key: str, leaves, in_tree) -> tuple:
+        path = _DIRECTORY / f"{self.name}-{key}.exported"
+        entry = _read(path)
+        if entry is None:
+            box: dict = {}
+            avals = [_typeof(leaf) for leaf in leaves]
+            specs = [jax.ShapeDtypeStruct(a.shape, a.dtype, weak_type=bool(getattr(a, "weak_type", False)))
+                     for a in avals]
+            exported = jax.export.export(jax.jit(self._flat(in_tree, box)))(*specs)
+            entry = (box["out_tree"], exported)
+            _write(path, box["out_tree"], exported)
+        out_tree, exported = entry
+        return out_tree, jax.jit(exported.call)
+
+
+def _read(path: Path):
+    """(out_tree, Exported) from an entry, or None when it is missing or unreadable."""
+    try:
+        payload = pickle.loads(path.read_bytes())
+        return payload["out_tree"], jax.export.deserialize(bytearray(payload["exported"]))
+    except FileNotFoundError:
+        return None
+    except Exception:           # a partial, foreign or stale entry: export again and overwrite it
+        return None
+
+
+def _write(path: Path, out_tree, exported) -> None:
+    """Write an entry atomically (concurrent processes may write the same key)."""
+    try:
+        payload = pickle.dumps(dict(out_tree=out_tree, exported=bytes(exported.serialize())))
+        handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=".tmp-")
+        with os.fdopen(handle, "wb") as file:
+            file.write(payload)
+        os.replace(temporary, path)
+    except (OSError, ImportError) as error:      # ImportError: jax.export's serializer needs `flatbuffers`
+        warnings.warn(f"exported-kernel store: cannot write {path} ({error})", stacklevel=3)
