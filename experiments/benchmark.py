@@ -17,7 +17,10 @@ Measures, in one run (float64 throughout):
   three tangents, and reverse mode with one `vjp` per point plus one vjp of the static solve
   per geometry), as a multiple of the forward cost of the same computation;
 * compilation time of the forward (sweep) and gradient functions;
-* peak memory (resident set size) of a process that runs the sweep once.
+* peak memory (resident set size) of a process that runs the sweep once;
+* full runs only: the default mission's optimum and 16-point front after compilation, and the
+  whole-process wall times of `optimize/size_wheel.py` and `flexwheel predict`, each with a
+  fresh cache directory (cold) and then again (warm: compilation cache and exported kernels).
 
 Prints a table and writes <out>/benchmark.json.
 

@@ -29,9 +29,15 @@ os.environ.setdefault("JAX_NUMPY_DTYPE_PROMOTION", "strict")
 # by every later process that needs it. Under .pytest_cache (ignored by git); a fresh clone
 # starts empty. FLEXWHEEL_CACHE_DIR=off disables it.
 os.environ.setdefault("FLEXWHEEL_CACHE_DIR", str(ROOT / ".pytest_cache" / "xla"))
+from flexwheel_jax import kernel_store  # noqa: E402
 from flexwheel_jax.cache import enable_compilation_cache  # noqa: E402
 
 enable_compilation_cache()
+# The in-process tests run the library as a user's own code does by default: plain jitted kernels,
+# without the store of exported kernels (`flexwheel_jax.kernel_store`). The store is what the
+# scripts and the CLI turn on; the scripts the tests start use it (under .pytest_cache/xla/exported),
+# and tests/test_kernel_store.py tests it in-process.
+kernel_store.disable()
 
 
 # The longest files first (seconds measured in one process on the 2-core machine, rounded): with
