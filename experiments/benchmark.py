@@ -553,7 +553,6 @@ def main(args):
         res["mission"] = bench_mission(args)
         print(f"  mission: optimum {res['mission']['optimum_s']:.2f} s, front {res['mission']['front_s']:.1f} s",
               flush=True)
-    if not args.quick:
         res["processes"] = bench_processes(args)
         print(f"  whole processes: {res['processes']}", flush=True)
     if not args.no_memory:

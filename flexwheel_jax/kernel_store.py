@@ -79,9 +79,8 @@ def _source_hash() -> str:
     return _SOURCE_HASH
 
 
-def _signature(leaf) -> str:
-    """shape, dtype and weak type of one argument leaf (what the exported kernel's input must match)."""
-    aval = _typeof(leaf)
+def _signature(aval) -> str:
+    """shape, dtype and weak type of one argument (what the exported kernel's input must match)."""
     return f"{aval.shape}:{aval.dtype}:{int(getattr(aval, 'weak_type', False))}"
 
 
@@ -109,14 +108,16 @@ class StoredJit:
         leaves, in_tree = jax.tree_util.tree_flatten(args)
         if any(isinstance(leaf, jax.core.Tracer) for leaf in leaves):
             return self.jitted(*args)
-        key = self._key(in_tree, leaves)
-        if key not in self._calls:
-            self._calls[key] = self._load_or_export(key, leaves, in_tree)
-        out_tree, call = self._calls[key]
+        avals = tuple(_typeof(leaf) for leaf in leaves)
+        signature = (in_tree, avals)            # this process's calls: no disk key, no file access
+        if signature not in self._calls:
+            self._calls[signature] = self._load_or_export(in_tree, avals)
+        out_tree, call = self._calls[signature]
         return jax.tree_util.tree_unflatten(out_tree, call(*leaves))
 
-    def _key(self, in_tree, leaves) -> str:
-        parts = [self.name, repr(self.static_key), str(in_tree), ";".join(map(_signature, leaves)),
+    def _key(self, in_tree, avals) -> str:
+        """The entry's name on disk (module docstring: what it holds)."""
+        parts = [self.name, repr(self.static_key), str(in_tree), ";".join(map(_signature, avals)),
                  jax.__version__, jaxlib.__version__, optax.__version__,
                  str(jax.config.jax_enable_x64), str(jax.config.jax_numpy_dtype_promotion),
                  jax.default_backend(), _source_hash()]
@@ -129,12 +130,11 @@ class StoredJit:
             return out_leaves
         return flat
 
-    def _load_or_export(self, key: str, leaves, in_tree) -> tuple:
-        path = _DIRECTORY / f"{self.name}-{key}.exported"
+    def _load_or_export(self, in_tree, avals) -> tuple:
+        path = _DIRECTORY / f"{self.name}-{self._key(in_tree, avals)}.exported"
         entry = _read(path)
         if entry is None:
             box: dict = {}
-            avals = [_typeof(leaf) for leaf in leaves]
             specs = [jax.ShapeDtypeStruct(a.shape, a.dtype, weak_type=bool(getattr(a, "weak_type", False)))
                      for a in avals]
             exported = jax.export.export(jax.jit(self._flat(in_tree, box)))(*specs)
@@ -149,9 +149,7 @@ def _read(path: Path):
     try:
         payload = pickle.loads(path.read_bytes())
         return payload["out_tree"], jax.export.deserialize(bytearray(payload["exported"]))
-    except FileNotFoundError:
-        return None
-    except Exception:           # a partial, foreign or stale entry: export again and overwrite it
+    except Exception:           # missing, or a partial, foreign or stale entry: export (again) and write it
         return None
 
 
