@@ -33,11 +33,14 @@ from flexwheel_jax import kernel_store  # noqa: E402
 from flexwheel_jax.cache import enable_compilation_cache  # noqa: E402
 
 enable_compilation_cache()
-# The in-process tests run the library as a user's own code does by default: plain jitted kernels,
-# without the store of exported kernels (`flexwheel_jax.kernel_store`). The store is what the
-# scripts and the CLI turn on; the scripts the tests start use it (under .pytest_cache/xla/exported),
-# and tests/test_kernel_store.py tests it in-process.
-kernel_store.disable()
+# The store of exported kernels (`flexwheel_jax.kernel_store`) is on in-process as it is in the
+# scripts and the CLI: a kernel it runs is the call of the exported module, whose XLA program differs
+# from the plain jit's, so only with the store on in both do the scripts the tests start find the
+# tests' compiled kernels in the cache (a robust size_wheel.py run after the in-process solve: 58 s
+# with the store off in-process, every kernel compiled again). FLEXWHEEL_TEST_STORE=off runs the
+# in-process tests on plain jitted kernels.
+if os.environ.get("FLEXWHEEL_TEST_STORE", "on") == "off":
+    kernel_store.disable()
 
 
 # The longest files first (seconds measured in one process on the 2-core machine, rounded): with

@@ -22,6 +22,7 @@ import pytest
 
 import flexwheel_jax as fw
 import flexwheel_jax.design as fwd
+from flexwheel_jax.design.optimizer import VALUE_CHUNK
 from helpers import fast_mission_text
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -149,7 +150,8 @@ def test_mission_quantities_match_the_vehicle_functions(problem, optimum):
 def test_slip_limit_row_is_the_operating_slip_limit(problem):
     """DP(L; W) >= F exactly where the operating slip is <= L (the smooth row's meaning)."""
     rng = np.random.default_rng(3)
-    designs = rng.uniform(problem.lower, problem.upper, (64, 3))
+    # one chunk of the value kernel: the grids below use the same compiled shape
+    designs = rng.uniform(problem.lower, problem.upper, (VALUE_CHUNK, 3))
     tight = problem.replace(mission=fwd.Mission(
         vehicle=problem.mission.vehicle, conditions=tuple(
             fwd.MissionCondition(name=c.name, slope=c.slope, share=c.share, slip_limit=lim)
