@@ -26,6 +26,7 @@ import math
 from typing import Any, NamedTuple
 
 import jax
+import numpy as np
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike
 
@@ -34,7 +35,7 @@ from .contact import ContactRule, contact_rule, contact_sums, flat_shear, front_
 from .geometry import edge_from_height
 from .kernel_store import StoredJit
 from .model import Model, as_model, contact_family
-from .params import Soil, Wheel, canonicalize, is_concrete, validate_inputs
+from .params import Soil, Wheel, _common_float_dtype, canonicalize, is_concrete, validate_inputs
 from .quadrature import DEFAULT_NODES
 from .roots import refined_root
 from .soil_mechanics import friction_terms, passive_factor, safe_power
@@ -349,6 +350,41 @@ def _traction_map(nodes: int) -> StoredJit:
     return _TRACTION_MAPS[nodes]
 
 
+#: Eager `traction` calls of at most this many points run as one padded batch of a few sizes.
+SMALL_BATCH = 1024
+#: The smallest padded batch: a scalar call and a 53-point one share the 64-lane kernel.
+_SMALLEST_BATCH = 64
+
+
+def _padded_size(size: int) -> int:
+    """The padded batch of a small call: the next power of two, at least `_SMALLEST_BATCH`."""
+    return max(_SMALLEST_BATCH, 1 << (size - 1).bit_length())
+
+
+def _small_batch_map(kernel, args: tuple):
+    """`kernel(*args)` of a small eager call (at most `SMALL_BATCH` points) on a padded batch.
+
+    Every leaf is broadcast to the call's shape, flattened and padded (with copies of the first
+    point, whose results are dropped) to `_padded_size` points in the float dtype `canonicalize` casts
+    to, so the compiled kernel depends on
+    the model's options and the padded size only: calls with other shapes, or with other leaves
+    batched, reuse it instead of compiling their own (there were 46 `fw.traction` kernels in a run
+    of the test suite, one per shape and batching pattern). Returns None for larger or empty calls.
+    """
+    leaves, treedef = jax.tree_util.tree_flatten(args)
+    dtype = np.dtype(_common_float_dtype(leaves))   # the one float dtype `canonicalize` casts to
+    leaves = [np.asarray(leaf, dtype) for leaf in leaves]
+    shape = np.broadcast_shapes(*[leaf.shape for leaf in leaves])
+    size = math.prod(shape)
+    if size > SMALL_BATCH or size == 0:
+        return None
+    padded = _padded_size(size)
+    flat = [np.broadcast_to(leaf, shape).reshape(size) for leaf in leaves]
+    flat = [np.concatenate([leaf, np.repeat(leaf[:1], padded - size)]) for leaf in flat]
+    out = jax.device_get(kernel(*jax.tree_util.tree_unflatten(treedef, flat)))
+    return jax.tree_util.tree_map(lambda x: jnp.asarray(x[:size].reshape(shape + x.shape[1:])), out)
+
+
 def traction(wheel: Wheel, soil: Soil, load: ArrayLike, slip: ArrayLike, *,
              model: Model | None = None, nodes: int = DEFAULT_NODES, check: bool = True) -> Traction:
     """Traction performance of a wheel on soil at a load and slip.
@@ -370,12 +406,16 @@ def traction(wheel: Wheel, soil: Soil, load: ArrayLike, slip: ArrayLike, *,
 
     Returns:
         A `Traction`. Array inputs broadcast against each other and are mapped element-wise.
+        An eager call of at most `SMALL_BATCH` (1024) points runs on a padded batch of 64, 128,
+        ..., 1024 lanes, so eager calls of other shapes reuse one compiled kernel per model.
     """
     model = as_model(model)
     eager = check and is_concrete(wheel, soil, load, slip, model)
     if eager:
         validate_inputs(wheel, soil, load, slip, model)
-    result = _traction_map(nodes)(wheel, soil, load, slip, model)
+    args = (wheel, soil, load, slip, model)
+    small = _small_batch_map(_traction_map(nodes), args) if is_concrete(*args) else None
+    result = _traction_map(nodes)(*args) if small is None else small
     if eager:
         st.raise_for_status(result.status, f"traction ({model.label})")
     return result

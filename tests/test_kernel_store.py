@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import sys
 
 import jax
 import jax.numpy as jnp
@@ -97,13 +98,21 @@ def test_off_it_writes_nothing(tmp_path):
     assert not (tmp_path / "exported").exists()
 
 
-def test_traction_through_the_store_equals_the_plain_kernel(store):
+def test_traction_through_the_store_equals_the_plain_kernel(store, monkeypatch):
     """`fw.traction` (eager) goes through the store: the same numbers, bit for bit, as without it."""
+    module = sys.modules["flexwheel_jax.traction"]
+    # fresh traction kernels: this process's own may already hold the padded shape in memory
+    monkeypatch.setattr(module, "_TRACTION_MAPS", {})
     wheel = fw.Wheel(diameter=1.0, width=0.3, lam=0.75)
     slips = jnp.linspace(0.05, 0.6, 4)
     model = fw.Model(contact="wong_reece")
     stored = fw.traction(wheel, fw.JLU_M1, 3000.0, slips, model=model)
     assert any(p.name.startswith("traction-") for p in store.iterdir())
-    plain = jax.jit(jax.vmap(lambda s: fw.traction_point(wheel, fw.JLU_M1, 3000.0, s, model)))(slips)
+    kernel_store.disable()
+    monkeypatch.setattr(module, "_TRACTION_MAPS", {})
+    plain = fw.traction(wheel, fw.JLU_M1, 3000.0, slips, model=model)
+    pointwise = jax.jit(jax.vmap(lambda s: fw.traction_point(wheel, fw.JLU_M1, 3000.0, s, model)))(slips)
     for name in ("drawbar_pull", "torque", "sinkage", "status"):
         np.testing.assert_array_equal(getattr(stored, name), getattr(plain, name))
+        # the padded batch of a small call changes nothing but the rounding of the vectorised code
+        np.testing.assert_allclose(getattr(stored, name), getattr(pointwise, name), rtol=1e-13, atol=0)
