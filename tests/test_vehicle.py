@@ -96,12 +96,20 @@ def test_derivatives_of_the_roots_match_finite_differences():
         grade = fv.gradeability(wheel, SOIL, rover, model=model)
         return jnp.stack([op.slip, op.energy, grade.slope])
 
+    def forward(x):
+        # the same quantities through the scalar kernels the root-search tests compiled (Python
+        # floats, as there: one signature), instead of a compiled forward of `outputs` of its own
+        wheel = WHEEL.replace(width=float(x[0]), diameter=float(x[1]), lam=float(x[2]))
+        rover = ROVER.replace(mass=float(x[3]))
+        op = compiled("operating", "flexible")(wheel, SOIL, rover, condition)
+        grade = compiled("grade", "flexible")(wheel, SOIL, rover)
+        return np.array([float(op.slip), float(op.energy), float(grade.slope)])
+
     x0 = np.array([float(WHEEL.width), float(WHEEL.diameter), float(WHEEL.lam), 10000.0])
-    forward = jax.jit(outputs)
     jacobian = np.asarray(jax.jit(jax.jacfwd(outputs))(jnp.asarray(x0)))
     for k, name in enumerate(("operating slip", "energy", "gradeability")):
         for j in range(x0.size):
-            along = lambda v, j=j: forward(jnp.asarray(np.where(np.arange(x0.size) == j, v, x0)))[k]
+            along = lambda v, j=j: forward(np.where(np.arange(x0.size) == j, v, x0))[k]
             expected = central_difference(along, x0[j], 1e-4)
             assert jacobian[k, j] == pytest.approx(expected, rel=1e-6), (name, j)
 
@@ -127,6 +135,6 @@ def test_conditions_batch_under_vmap():
     slopes = jnp.radians(jnp.array([5.0, 12.0, 18.0]))
     batched = jax.vmap(lambda a: op(WHEEL, SOIL, ROVER, fv.Condition(slope=a)))(slopes)
     for k, slope in enumerate(slopes):
-        single = op(WHEEL, SOIL, ROVER, fv.Condition(slope=slope))
+        single = op(WHEEL, SOIL, ROVER, fv.Condition(slope=float(slope)))   # the scalar kernel of the tests above
         assert float(batched.slip[k]) == pytest.approx(float(single.slip), rel=1e-12)
     assert np.all(np.diff(np.asarray(batched.slip)) > 0)          # steeper needs more slip
