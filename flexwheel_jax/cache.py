@@ -38,13 +38,16 @@ def cache_directory() -> Path | None:
     return Path(base) / "flexwheel_jax" / "xla"
 
 
-def enable_compilation_cache(min_compile_seconds: float = 0.5) -> Path | None:
+def enable_compilation_cache(min_compile_seconds: float = 0.0) -> Path | None:
     """Switch JAX's persistent compilation cache on in `cache_directory()` (None: left off), and
     the store of exported kernels in its ``exported/`` subdirectory (`kernel_store.enable`).
 
-    Kernels that compiled in under `min_compile_seconds` are not stored (they are cheaper to
-    compile than to read). A directory that cannot be created leaves the cache off with a
-    warning; it never stops the script.
+    Kernels that compiled in under `min_compile_seconds` (s) are not stored. The default stores
+    every kernel: reading even the small ones (an eager operation's 20–40 ms compilation) is
+    faster than compiling them, by 0.3 s for a warm `flexwheel predict` (3.15–3.29 s → 2.85–3.02 s)
+    and 0.8 s for a warm `optimize/size_wheel.py` (4.9–5.5 s → 4.3–4.5 s) against a 0.5 s
+    threshold. A directory that cannot be created leaves the cache off with a warning; it never
+    stops the script.
     """
     import warnings
 

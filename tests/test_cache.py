@@ -54,3 +54,15 @@ def test_conftest_uses_a_run_cache():
         assert jax.config.jax_compilation_cache_dir in (None, "")       # disabled for this run
     else:
         assert jax.config.jax_compilation_cache_dir == str(expected)
+
+
+def test_small_kernels_are_stored_too(tmp_path):
+    """The default stores every compiled kernel, an eager operation's included (reading it is
+    faster than compiling it again); a threshold leaves the small ones out."""
+    code = ("import sys, jax.numpy as jnp; from flexwheel_jax.cache import enable_compilation_cache; "
+            "enable_compilation_cache(*map(float, sys.argv[1:])); jnp.sin(jnp.arange(7.0)).block_until_ready()")
+    for name, threshold in (("default", []), ("threshold", ["60"])):
+        env = dict(os.environ, **{cache.ENVIRONMENT_VARIABLE: str(tmp_path / name)})
+        subprocess.run([sys.executable, "-c", code, *threshold], env=env, check=True, timeout=300)
+        stored = [p for p in (tmp_path / name).iterdir() if p.is_file()]
+        assert (len(stored) > 0) == (name == "default"), (name, stored)
