@@ -32,10 +32,7 @@ os.environ.setdefault("FLEXWHEEL_CACHE_DIR", str(ROOT / ".pytest_cache" / "xla")
 from flexwheel_jax import kernel_store  # noqa: E402
 from flexwheel_jax.cache import enable_compilation_cache  # noqa: E402
 
-# In-process, only kernels that compiled for 0.5 s or more are stored: a run's hundreds of one-off
-# eager operations are never read again (stored too, the run wrote 872 entries instead of 138 and
-# took 11 min 14 s against 10 min 36 s). The scripts the tests start store every kernel (the default).
-enable_compilation_cache(min_compile_seconds=0.5)
+enable_compilation_cache()
 # The store of exported kernels (`flexwheel_jax.kernel_store`) is on in-process as it is in the
 # scripts and the CLI: a kernel it runs is the call of the exported module, whose XLA program differs
 # from the plain jit's, so only with the store on in both do the scripts the tests start find the
