@@ -26,8 +26,8 @@ import math
 from typing import Any, NamedTuple
 
 import jax
-import numpy as np
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, ArrayLike
 
 from . import status as st
@@ -364,12 +364,11 @@ def _padded_size(size: int) -> int:
 def _small_batch_map(kernel, args: tuple):
     """`kernel(*args)` of a small eager call (at most `SMALL_BATCH` points) on a padded batch.
 
-    Every leaf is broadcast to the call's shape, flattened and padded (with copies of the first
-    point, whose results are dropped) to `_padded_size` points in the float dtype `canonicalize` casts
-    to, so the compiled kernel depends on
-    the model's options and the padded size only: calls with other shapes, or with other leaves
-    batched, reuse it instead of compiling their own (there were 46 `fw.traction` kernels in a run
-    of the test suite, one per shape and batching pattern). Returns None for larger or empty calls.
+    Every leaf is cast to the one float dtype `canonicalize` casts to, broadcast to the call's
+    shape, flattened and padded (with copies of the first point, whose results are dropped) to
+    `_padded_size` points. The compiled kernel then depends on the model's options and the padded
+    size only: calls with other shapes, or with other leaves batched, reuse it instead of
+    compiling their own. Returns None for larger or empty calls.
     """
     leaves, treedef = jax.tree_util.tree_flatten(args)
     dtype = np.dtype(_common_float_dtype(leaves))   # the one float dtype `canonicalize` casts to
@@ -410,12 +409,14 @@ def traction(wheel: Wheel, soil: Soil, load: ArrayLike, slip: ArrayLike, *,
         ..., 1024 lanes, so eager calls of other shapes reuse one compiled kernel per model.
     """
     model = as_model(model)
-    eager = check and is_concrete(wheel, soil, load, slip, model)
-    if eager:
-        validate_inputs(wheel, soil, load, slip, model)
     args = (wheel, soil, load, slip, model)
-    small = _small_batch_map(_traction_map(nodes), args) if is_concrete(*args) else None
-    result = _traction_map(nodes)(*args) if small is None else small
+    concrete = is_concrete(*args)
+    eager = check and concrete
+    if eager:
+        validate_inputs(*args)
+    kernel = _traction_map(nodes)
+    small = _small_batch_map(kernel, args) if concrete else None
+    result = kernel(*args) if small is None else small
     if eager:
         st.raise_for_status(result.status, f"traction ({model.label})")
     return result

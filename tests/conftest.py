@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import jax
+import pytest
 
 jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_numpy_dtype_promotion", "strict")
@@ -55,3 +56,15 @@ _LONGEST_FIRST = {
 
 def pytest_collection_modifyitems(session, config, items):
     items.sort(key=lambda item: -_LONGEST_FIRST.get(item.path.name, 0))
+
+
+@pytest.fixture
+def store(tmp_path):
+    """A fresh, empty store of exported kernels for one test; the run's own store is put back afterwards."""
+    previous = kernel_store.directory()
+    kernel_store.enable(tmp_path / "exported")
+    yield tmp_path / "exported"
+    if previous is None:
+        kernel_store.disable()
+    else:
+        kernel_store.enable(previous)

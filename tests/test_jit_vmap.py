@@ -67,37 +67,27 @@ def test_results_are_pytrees():
     assert jax.tree_util.tree_leaves(static)
 
 
-def test_small_eager_calls_of_any_shape_share_one_padded_kernel(monkeypatch, tmp_path):
+def test_small_eager_calls_of_any_shape_share_one_padded_kernel(monkeypatch, store):
     """Eager `fw.traction` calls of up to SMALL_BATCH points, whatever their shapes and whichever
-    inputs are arrays, run on one 64-lane kernel (traced once) and give traction_point's numbers;
-    a larger call is not padded."""
-    from flexwheel_jax import kernel_store
-
+    inputs are arrays, run on one 64-lane kernel (traced once: the store is empty) and give
+    traction_point's numbers; a larger call is not padded."""
     module = sys.modules["flexwheel_jax.traction"]
     monkeypatch.setattr(module, "_TRACTION_MAPS", {})
-    previous = kernel_store.directory()
-    kernel_store.enable(tmp_path / "exported")      # an empty store: the kernel is traced here
     traced = []
     point = module.traction_point
     monkeypatch.setattr(module, "traction_point", lambda *args: traced.append(1) or point(*args))
-    try:
-        wheel = fw.Wheel(diameter=1.0, width=0.3)
-        calls = [(3000.0, 0.2), (3000.0, np.linspace(0.05, 0.6, 53)),
-                 (np.array([[2000.0], [3000.0]]), np.linspace(0.1, 0.5, 3))]
-        for load, slip in calls:
-            result = fw.traction(wheel, fw.JLU_M1, load, slip)
-            shape = np.broadcast_shapes(np.shape(load), np.shape(slip))
-            assert result.drawbar_pull.shape == shape and result.torque.dtype == jnp.float64
-            for index in np.ndindex(shape):
-                expected = point(wheel, fw.JLU_M1, float(np.broadcast_to(load, shape)[index]),
-                                 float(np.broadcast_to(slip, shape)[index]))
-                assert float(result.drawbar_pull[index]) == pytest.approx(float(expected.drawbar_pull), rel=1e-13)
-                assert int(result.status[index]) == int(expected.status)
-        assert len(traced) == 1
-    finally:
-        if previous is None:
-            kernel_store.disable()
-        else:
-            kernel_store.enable(previous)
+    wheel = fw.Wheel(diameter=1.0, width=0.3)
+    calls = [(3000.0, 0.2), (3000.0, np.linspace(0.05, 0.6, 53)),
+             (np.array([[2000.0], [3000.0]]), np.linspace(0.1, 0.5, 3))]
+    for load, slip in calls:
+        result = fw.traction(wheel, fw.JLU_M1, load, slip)
+        shape = np.broadcast_shapes(np.shape(load), np.shape(slip))
+        assert result.drawbar_pull.shape == shape and result.torque.dtype == jnp.float64
+        for index in np.ndindex(shape):
+            expected = point(wheel, fw.JLU_M1, float(np.broadcast_to(load, shape)[index]),
+                             float(np.broadcast_to(slip, shape)[index]))
+            assert float(result.drawbar_pull[index]) == pytest.approx(float(expected.drawbar_pull), rel=1e-13)
+            assert int(result.status[index]) == int(expected.status)
+    assert len(traced) == 1
     large = (wheel, fw.JLU_M1, 3000.0, np.linspace(0.05, 0.6, module.SMALL_BATCH + 1), fw.Model())
     assert module._small_batch_map(None, large) is None

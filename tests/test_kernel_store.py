@@ -14,18 +14,6 @@ import flexwheel_jax as fw
 from flexwheel_jax import kernel_store
 
 
-@pytest.fixture
-def store(tmp_path):
-    """A fresh store directory for one test; the run's own store is put back afterwards."""
-    previous = kernel_store.directory()
-    kernel_store.enable(tmp_path / "exported")
-    yield tmp_path / "exported"
-    if previous is None:
-        kernel_store.disable()
-    else:
-        kernel_store.enable(previous)
-
-
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
 class Pair:
