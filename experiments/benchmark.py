@@ -433,7 +433,8 @@ def table(res) -> str:
     rows = [
         ("forward, fw.sweep lyasko", f"{fwd['rate_per_s']:,.0f} evaluations/s ({fwd['points']:,} points in {fwd['best_s']:.3f} s)",
          f">= {TARGETS['forward_rate']:,}", mark(fwd["rate_per_s"] >= TARGETS["forward_rate"])),
-        ("forward, fw.sweep equilibrium", f"{eq['rate_per_s']:,.0f} evaluations/s ({eq['best_s']:.3f} s)", "", ""),
+        ("forward, fw.sweep equilibrium", f"{eq['rate_per_s']:,.0f} evaluations/s ({eq['best_s']:.3f} s)",
+         f">= {TARGETS['forward_rate']:,}", mark(eq["rate_per_s"] >= TARGETS["forward_rate"])),
     ]
     if "wong_reece" in res["forward"]:
         wr = res["forward"]["wong_reece"]

@@ -146,7 +146,9 @@ class ContactFamily(NamedTuple):
 
     Attributes:
         static: (wheel, soil, load, model, nodes) -> `StaticState`, once per geometry.
-        dynamic: (static, wheel, soil, load, slip, model, nodes) -> `traction.ContactForces`.
+        dynamic: (static, wheel, soil, load, slip, model, nodes, start=None) -> `traction.ContactForces`;
+            `start` (m): a neighbouring point's dynamic sinkage, where an iterative vertical
+            balance starts (`traction.neighbour_start`), or None.
     """
 
     static: Callable[..., Any]

@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
-__all__ = ["RootInfo", "increasing_root", "refined_root"]
+__all__ = ["RootInfo", "exact_derivatives", "increasing_root", "refined_root", "refined_root_values"]
 
 
 class RootInfo(NamedTuple):
@@ -140,8 +140,7 @@ def increasing_root(
         return x, aux
 
     root, aux = jax.lax.custom_root(residual, guess, solve, _tangent_solve, has_aux=True)
-    aux = jax.lax.stop_gradient(aux)
-    return root, RootInfo(bracketed=aux[0] > 0.5, converged=aux[1] > 0.5, steps=aux[2].astype(jnp.int32))
+    return root, _info(jax.lax.stop_gradient(aux))
 
 
 def refined_root(
@@ -176,24 +175,89 @@ def refined_root(
         residual too far from the fine one leaves it above its rounding level).
     """
     dtype = jnp.result_type(guess)
-    lower = jax.lax.stop_gradient(jnp.asarray(lower, dtype))
-    upper = jax.lax.stop_gradient(jnp.asarray(upper, dtype))
-    guess = jax.lax.stop_gradient(jnp.asarray(guess, dtype))
-    eps = float(jnp.finfo(dtype).eps)
+    lower, upper, guess = (jax.lax.stop_gradient(jnp.asarray(a, dtype)) for a in (lower, upper, guess))
 
     def solve(f, x0):
-        x, info = increasing_root(coarse_residual, lower, upper, x0, rtol=max(coarse_rtol, 32 * eps),
-                                  atol=coarse_atol, check_upper=False)
-        x = jax.lax.stop_gradient(x)
-        fx, slope = jax.jvp(f, (x,), (jnp.ones_like(x),))
-        step = fx / jnp.where(slope > 0, slope, 1.0)
-        # A coarse iterate accepted near `upper` by its small step while the full residual's root
-        # lies beyond `upper`: the full Newton step says so, and there is no root in the bracket.
-        bracketed = info.bracketed & (x - step <= upper)
-        x = jnp.where(bracketed, jnp.clip(x - step, lower, upper), upper)
-        aux = jnp.stack([bracketed.astype(dtype), info.converged.astype(dtype), info.steps.astype(dtype)])
-        return x, aux
+        root, _, aux = _coarse_then_newton(lambda x: (f(x), ()), coarse_residual, lower, upper, x0,
+                                           coarse_rtol, coarse_atol)
+        return root, aux
 
     root, aux = jax.lax.custom_root(residual, guess, solve, _tangent_solve, has_aux=True)
-    aux = jax.lax.stop_gradient(aux)
-    return root, RootInfo(bracketed=aux[0] > 0.5, converged=aux[1] > 0.5, steps=aux[2].astype(jnp.int32))
+    return root, _info(jax.lax.stop_gradient(aux))
+
+
+def refined_root_values(
+    residual_and_values: Callable[[Array], tuple[Array, object]],
+    coarse_residual: Callable[[Array], Array],
+    lower: Float[Array, ""],
+    upper: Float[Array, ""],
+    guess: Float[Array, ""],
+    *,
+    coarse_rtol: float = 0.0,
+    coarse_atol: float = 0.0,
+) -> tuple[Float[Array, ""], object, RootInfo]:
+    """`refined_root`'s root x* of F, and values(x*), from `residual_and_values(x) = (F(x), values(x))`
+    (values: a pytree of float arrays), for a forward evaluation only (no derivatives).
+
+    The Newton step's own `jvp` gives F, F' and values, values' at the last coarse iterate x_c;
+    the values at x* = x_c - F/F' are then values(x_c) + values'(x_c) (x* - x_c), exact to second
+    order in that step (~1e-6 relative after the coarse iterations: ~1e-12), so the full rule is
+    evaluated once instead of twice (Newton step, then values at the root). Nothing here is meant
+    to be differentiated: callers put exact derivatives around it (the equilibrium sinkage's
+    `custom_jvp` in `traction`, which differentiates `refined_root` and values(x*) instead).
+    """
+    dtype = jnp.result_type(guess)
+    lower, upper, guess = (jax.lax.stop_gradient(jnp.asarray(a, dtype)) for a in (lower, upper, guess))
+    root, values, aux = _coarse_then_newton(residual_and_values, coarse_residual, lower, upper, guess,
+                                            coarse_rtol, coarse_atol)
+    return root, values, _info(aux)
+
+
+def exact_derivatives(forward: Callable, exact: Callable, nondiff_argnums: tuple[int, ...] = ()) -> Callable:
+    """A function whose value is `forward(*args)` and whose derivatives (`jvp`, `grad`, `linearize`)
+    are those of `exact(*args)`, with the primal output then `exact`'s (a `jax.custom_jvp`).
+
+    For a forward evaluation that is cheaper than a differentiable one and agrees with it to
+    rounding level (`refined_root_values` against `refined_root` and an evaluation at the root).
+    `nondiff_argnums`: positions of static (non-array) arguments, as for `jax.custom_jvp`.
+    """
+    fn = jax.custom_jvp(forward, nondiff_argnums=nondiff_argnums)
+
+    def rule(*args):
+        *static, primals, tangents = args
+
+        def call(*arrays):
+            arrays, values = list(arrays), iter(static)
+            count = len(arrays) + len(static)
+            return exact(*[next(values) if i in nondiff_argnums else arrays.pop(0) for i in range(count)])
+
+        return jax.jvp(call, tuple(primals), tuple(tangents))
+
+    fn.defjvp(rule)
+    return fn
+
+
+def _coarse_then_newton(residual_and_values, coarse_residual, lower, upper, x0, coarse_rtol, coarse_atol):
+    """The forward solve of `refined_root`: the coarse root (`increasing_root`), then one Newton step of
+    the full residual. Returns (root, values at the root linearised about the coarse root, aux floats
+    [bracketed, converged, steps])."""
+    dtype = jnp.result_type(x0)
+    eps = float(jnp.finfo(dtype).eps)
+    x, info = increasing_root(coarse_residual, lower, upper, x0, rtol=max(coarse_rtol, 32 * eps),
+                              atol=coarse_atol, check_upper=False)
+    x = jax.lax.stop_gradient(x)
+    (fx, values), (slope, d_values) = jax.jvp(residual_and_values, (x,), (jnp.ones_like(x),))
+    step = fx / jnp.where(slope > 0, slope, 1.0)
+    # A coarse iterate accepted near `upper` by its small step while the full residual's root
+    # lies beyond `upper`: the full Newton step says so, and there is no root in the bracket.
+    bracketed = info.bracketed & (x - step <= upper)
+    root = jnp.where(bracketed, jnp.clip(x - step, lower, upper), upper)
+    values = jax.tree_util.tree_map(lambda v, dv: v + dv * (root - x), values, d_values)
+    aux = jnp.stack([bracketed.astype(dtype), info.converged.astype(dtype), info.steps.astype(dtype)])
+    return root, values, aux
+
+
+def _info(aux) -> RootInfo:
+    """The `RootInfo` of the aux floats [bracketed, converged, steps] (aux travels as floats:
+    `custom_root`'s JVP rule gives it a float tangent)."""
+    return RootInfo(bracketed=aux[0] > 0.5, converged=aux[1] > 0.5, steps=aux[2].astype(jnp.int32))

@@ -26,7 +26,10 @@ inputs are replicated, outputs carry `NamedSharding(mesh, P("points"))`). Each d
 1. solves the static balance once for each geometry its block touches (`solve_static`,
    at most one geometry per device is solved twice, on a block boundary), and
 2. evaluates `traction_from_static` for its points, reusing those static states for every
-   slip.
+   slip. A model with a per-point vertical balance (the "equilibrium" sinkage, Wong–Reece)
+   on a slip axis gives each device whole geometries instead and solves each geometry's slips
+   in order, every solve starting from the linear extrapolation of the previous two slips'
+   sinkages (`_along_slips`): one coarse Newton step instead of three, the same roots.
 
 Both stages run in batches inside one `jit` (`jax.lax.map` with `batch_size`): the traction
 stage in batches of `chunk_size` points (default 1024 on CPU, 65536 on GPU/TPU); on CPU the
@@ -206,11 +209,12 @@ class _Plan:
     slip_count: int                   # length of the slip axis (1 when slip is fixed)
     model: Model                      # static choices, default coefficients (hashable)
     nodes: int
-    chunk: int                        # points per traction batch (divides per_device)
+    chunk: int                        # points per traction batch (divides per_device); rows with slip_scan
     per_device: int                   # points per device (padded)
     static_chunk: int                 # geometries per static batch (divides geometries_per_device)
     geometries_per_device: int        # static solves per device (padded)
     gradients: tuple[str, ...] = ()   # inputs to differentiate with respect to
+    slip_scan: bool = False           # traction along the slip axis, each solve started from its neighbours'
 
     @property
     def geometry_count(self) -> int:
@@ -269,7 +273,7 @@ def _device_block(plan: _Plan, base: dict, geometry_values: tuple, slip_values):
     # points (placeholders) out-of-range fixed values are replaced by the reference ones.
     fixed = _safe_fixed(base)
 
-    def traction_point(x):
+    def traction_point(x, start=None):
         g, s = x
         wheel, soil, load, model, static, ok, static_tangents = jax.tree_util.tree_map(lambda a: a[g], states)
         inputs = ({f: getattr(wheel, f) for f in WHEEL_FIELDS} | {f: getattr(soil, f) for f in SOIL_FIELDS}
@@ -284,7 +288,8 @@ def _device_block(plan: _Plan, base: dict, geometry_values: tuple, slip_values):
             state = dataclasses.replace(static, **static_floats)
             result = traction_from_static(state, Wheel(**{f: v[f] for f in WHEEL_FIELDS}),
                                           Soil(**{f: v[f] for f in SOIL_FIELDS}), v["load"], v["slip"],
-                                          model.replace(**{f: v[f] for f in MODEL_FIELDS}), plan.nodes)
+                                          model.replace(**{f: v[f] for f in MODEL_FIELDS}), plan.nodes,
+                                          start=start)
             return dataclasses.replace(result, status=result.status | flag)
 
         floats = {f: getattr(static, f) for f in _STATIC_FLOATS}
@@ -293,7 +298,47 @@ def _device_block(plan: _Plan, base: dict, geometry_values: tuple, slip_values):
             return run(floats, values)
         return _with_tangents(run, floats, values, static_tangents)
 
-    return jax.lax.map(traction_point, (local_geometry, slip_index), batch_size=plan.chunk)
+    if not plan.slip_scan:
+        return jax.lax.map(traction_point, (local_geometry, slip_index), batch_size=plan.chunk)
+    # The block holds whole geometries (rows of `slip_count` points): along each row the slips
+    # are solved in order, batches of `plan.chunk` rows side by side.
+    rows = plan.per_device // plan.slip_count
+    along = jax.lax.map(lambda row: _along_slips(traction_point, row, slip_values),
+                        (local_geometry.reshape(rows, plan.slip_count), slip_index.reshape(rows, plan.slip_count)),
+                        batch_size=plan.chunk)
+    return jax.tree_util.tree_map(lambda a: a.reshape((plan.per_device,) + a.shape[2:]), along)
+
+
+def _along_slips(traction_point, row, slip_values):
+    """`traction_point` at every slip of one geometry's row, in order, each vertical-balance solve
+    starting from the linear extrapolation (in slip) of the last two valid points' sinkages (the
+    last one's alone after the first valid point; the model's own start before it).
+
+    The start changes only where the safeguarded iteration begins, so each point's root, flags
+    and derivatives are those of a solve from any other start (to the iteration's tolerance):
+    neighbouring slips' sinkages differ by ~1e-4 after extrapolation, against 5-25 % for the
+    closed-form start, and the coarse iteration then stops after one step instead of three.
+    """
+    geometry, slip_index = row
+    dtype = slip_values.dtype
+    nan = jnp.asarray(jnp.nan, dtype)
+
+    def step(carry, x):
+        last, before, last_slip, before_slip = carry
+        slip = slip_values[x[1]]
+        spacing = last_slip - before_slip
+        slope = jnp.where(jnp.isfinite(before) & (spacing != 0),
+                          (last - before) / jnp.where(spacing != 0, spacing, 1.0), 0.0)
+        out = traction_point(x, start=last + slope * (slip - last_slip))
+        result = out[0] if isinstance(out, tuple) else out
+        sinkage = jax.lax.stop_gradient(result.sinkage)
+        valid = result.status == 0
+        carry = (jnp.where(valid, sinkage, last), jnp.where(valid, last, before),
+                 jnp.where(valid, slip, last_slip), jnp.where(valid, last_slip, before_slip))
+        return carry, out
+
+    zero = jnp.zeros((), dtype)
+    return jax.lax.scan(step, (nan, nan, zero, zero), (geometry, slip_index))[1]
 
 
 #: The float fields of a `StaticState` (the ones that carry derivatives).
@@ -520,15 +565,22 @@ def _prepare(wheel: Wheel, soil: Soil, load, axes: dict, model: Model, nodes: in
         raise ValueError(f"sweep: chunk_size = {chunk_size} must be >= 1")
     iteration = min(chunk, _by_platform(ITERATION_BATCH, platform) or chunk)
     # Equal batches (no remainder batch: one loop body to compile); padding < one per batch.
-    batch = iteration if model.sinkage == "equilibrium" else chunk
-    batch, per_device = _split(-(-point_count // len(devices)), batch)
     geometry_count = math.prod(geometry_shape)
+    # A per-point vertical balance along a slip axis: each device takes whole geometries and
+    # solves their slips in order (`_along_slips`), in batches of `iteration` geometries.
+    slip_scan = model.sinkage == "equilibrium" and slip_count > 1
+    if slip_scan:
+        batch, rows = _split(-(-geometry_count // len(devices)), iteration)
+        per_device = rows * slip_count
+    else:
+        batch = iteration if model.sinkage == "equilibrium" else chunk
+        batch, per_device = _split(-(-point_count // len(devices)), batch)
     static_batch, static_count = _split(min(geometry_count, (per_device - 1) // slip_count + 2),
                                         iteration)
     plan = _Plan(geometry_axes=geometry_axes, geometry_shape=geometry_shape, slip_count=slip_count,
                  model=static_model, nodes=int(nodes), gradients=gradients,
                  chunk=batch, per_device=per_device, static_chunk=static_batch,
-                 geometries_per_device=static_count)
+                 geometries_per_device=static_count, slip_scan=slip_scan)
     mesh = _mesh(devices)
     args = ({name: _replicated(value, mesh) for name, value in base_np.items()},
             tuple(_replicated(swept[name], mesh) for name in geometry_axes),

@@ -37,7 +37,7 @@ from .kernel_store import StoredJit
 from .model import Model, as_model, contact_family
 from .params import Soil, Wheel, _common_float_dtype, canonicalize, is_concrete, validate_inputs
 from .quadrature import DEFAULT_NODES
-from .roots import refined_root
+from .roots import exact_derivatives, refined_root, refined_root_values
 from .soil_mechanics import friction_terms, passive_factor, safe_power
 from .static import StaticState, broadcast_map, solve_static
 
@@ -243,33 +243,73 @@ def equilibrium_flags(info, vertical, load):
     return flag | jnp.where((info.converged & balanced) | ~info.bracketed, 0, st.NOT_CONVERGED)
 
 
+def neighbour_start(start, fallback, upper):
+    """The Newton start of a vertical-balance solve: a neighbouring point's solution `start` where
+    it is usable (finite, > 0; capped at `upper`), else the family's own start `fallback`.
+
+    `start` only changes where the iteration begins (its value carries no derivative): the
+    root, its flags and its implicit derivative are those of the same safeguarded solve.
+    """
+    if start is None:
+        return fallback
+    start = jax.lax.stop_gradient(jnp.asarray(start, jnp.result_type(fallback)))
+    usable = jnp.isfinite(start) & (start > 0)
+    return jnp.where(usable, jnp.minimum(jnp.where(usable, start, 1.0), upper), fallback)
+
+
+def _equilibrium_solve(static, wheel, soil, load, slip, start, nodes, linearised):
+    """(z', contact forces without `entry`, `RootInfo`) of the equilibrium sinkage F_z(z') = W.
+
+    Newton on the coarse rule's residual until its step is below 1e-3 of z' (the next iterate is
+    then within ~1e-6 of the coarse root, which is within 1e-8 of the full rule's over the design
+    box, 1e-10 on the benchmark grid), then one step of the full rule's, which squares that
+    distance to ~1e-12. `linearised`: the forces come from that step's own jvp, linearised to
+    the root (`roots.refined_root_values`: the full rule runs once, not twice); else the root is
+    `refined_root`'s, with its implicit derivative, and the forces are evaluated there.
+    `_equilibrium_contact` takes its value from the first and its derivatives from the second;
+    the two agree to ~1e-12 relative.
+    """
+    setup = _setup(static, wheel, soil, nodes)
+    coarse = _setup(static, wheel, soil, EQUILIBRIUM_COARSE_NODES)
+
+    def forces_at(z, setup=setup):
+        forces = _contact(static, wheel, soil, slip, z, setup)
+        del forces["entry"]                 # recomputed at the root by the caller (it holds a flag)
+        return (forces["vertical"] - load) / load, forces
+
+    upper = jnp.maximum(wheel.radius - static.deformation, 0.0)
+    guess = neighbour_start(start, jnp.minimum(equilibrium_start(static.sinkage, wheel.rebound, soil.n),
+                                               0.9 * upper), upper)
+    coarse_residual = lambda z: forces_at(z, coarse)[0]
+    bracket = (jnp.zeros_like(upper), upper, guess)
+    if linearised:
+        return refined_root_values(forces_at, coarse_residual, *bracket, coarse_rtol=EQUILIBRIUM_COARSE_RTOL)
+    sinkage, info = refined_root(lambda z: forces_at(z)[0], coarse_residual, *bracket,
+                                 coarse_rtol=EQUILIBRIUM_COARSE_RTOL)
+    return sinkage, forces_at(sinkage)[1], info
+
+
+_equilibrium_contact = exact_derivatives(functools.partial(_equilibrium_solve, linearised=True),
+                                        functools.partial(_equilibrium_solve, linearised=False), nondiff_argnums=(6,))
+
+
 def source_contact(static: StaticState, wheel: Wheel, soil: Soil, load, slip, model: Model,
-                   nodes: int = DEFAULT_NODES) -> ContactForces:
+                   nodes: int = DEFAULT_NODES, start=None) -> ContactForces:
     """The source's contact AB | BC | CD (flexible, or rigid with theta_c = 0) at one slip.
 
     The dynamic sinkage z' comes from `model.sinkage`: "lyasko" (Eq. 12) or "equilibrium"
-    (the root of F_z(z') = W on (0, r - d], implicit derivative).
+    (the root of F_z(z') = W on (0, r - d], implicit derivative). `start` (m, optional): a
+    neighbouring point's z' to start the equilibrium iteration from (`neighbour_start`;
+    ignored by the Lyasko sinkage).
     """
     setup = _setup(static, wheel, soil, nodes)
     flag = jnp.zeros((), jnp.int32)
     if model.sinkage == "lyasko":
         sinkage = lyasko_sinkage(static.sinkage, slip)
+        forces = _contact(static, wheel, soil, slip, sinkage, setup)
     else:
-        coarse = _setup(static, wheel, soil, EQUILIBRIUM_COARSE_NODES)
-
-        def residual(z, setup=setup):
-            return (_contact(static, wheel, soil, slip, z, setup)["vertical"] - load) / load
-
-        upper = jnp.maximum(wheel.radius - static.deformation, 0.0)
-        guess = jnp.minimum(equilibrium_start(static.sinkage, wheel.rebound, soil.n), 0.9 * upper)
-        # Newton on the coarse rule's residual until its step is below 1e-3 of z' (the next
-        # iterate is then within ~1e-6 of the coarse root, which is within 1e-8 of the full rule's
-        # over the design box, 1e-10 on the benchmark grid), then one step of the full rule's,
-        # which squares that distance to ~1e-12 (`refined_root`).
-        sinkage, info = refined_root(residual, lambda z: residual(z, coarse), jnp.zeros_like(upper), upper, guess,
-                                     coarse_rtol=EQUILIBRIUM_COARSE_RTOL)
-    forces = _contact(static, wheel, soil, slip, sinkage, setup)
-    if model.sinkage == "equilibrium":
+        sinkage, forces, info = _equilibrium_contact(static, wheel, soil, load, slip, start, nodes)
+        forces["entry"] = edge_from_height(static.deformation + sinkage, wheel.radius)
         flag = equilibrium_flags(info, forces["vertical"], load)
     entry = forces["entry"]
     flag |= jnp.where(entry.below_axle, 0, st.SOIL_ABOVE_AXLE)
@@ -281,17 +321,19 @@ def source_contact(static: StaticState, wheel: Wheel, soil: Soil, load, slip, mo
 
 
 def traction_from_static(static: StaticState, wheel: Wheel, soil: Soil, load, slip,
-                         model: Model | None = None, nodes: int = DEFAULT_NODES) -> Traction:
+                         model: Model | None = None, nodes: int = DEFAULT_NODES, start=None) -> Traction:
     """Dynamic traction from a solved static state, on canonical inputs (traceable, no checks).
 
     Composes `model`'s contact family (`model.contact_family`) with the resistance terms
     it selects: DP = H + F_p - R_c - R_b (Eq. 34–35), F_p = 0 unless `model.tread == "source"`
     and R_b = 0 unless `model.bulldozing == "source"`. Scalar inputs only (batch with
     `jax.vmap`); used by `traction` and by sweeps, which solve the static balance once per
-    geometry and reuse it for every slip.
+    geometry and reuse it for every slip. `start` (m, optional): a neighbouring point's dynamic
+    sinkage z', where the vertical-balance iteration of an "equilibrium" model starts
+    (`neighbour_start`; sweeps pass the previous slip's); it changes the iteration count only.
     """
     model = as_model(model)
-    forces = contact_family(model).dynamic(static, wheel, soil, load, slip, model, nodes)
+    forces = contact_family(model).dynamic(static, wheel, soil, load, slip, model, nodes, start=start)
     terms = friction_terms(soil.phi)
     zero = jnp.zeros_like(forces.thrust)
     entry = forces.entry

@@ -38,6 +38,7 @@ balance off by more than 1e-10 of the load (64 machine epsilons in float32) is N
 
 from __future__ import annotations
 
+import functools
 import math
 
 import jax.numpy as jnp
@@ -49,10 +50,10 @@ from .contact import _log_near_one, _points
 from .geometry import EdgeAngle, edge_from_angle
 from .params import Soil, Wheel
 from .quadrature import DEFAULT_NODES, FRONT_GRADING, arc_rule, node_sum
-from .roots import refined_root
+from .roots import exact_derivatives, refined_root, refined_root_values
 from .static import StaticState, rigid_balance
 from .soil_mechanics import positive_power, safe_power
-from .traction import ContactForces, equilibrium_flags
+from .traction import ContactForces, equilibrium_flags, neighbour_start
 
 __all__ = ["wong_reece_static", "wong_reece_contact", "wong_reece_sums", "wong_reece_nodes", "shear_radius", "start_angle"]
 
@@ -153,46 +154,73 @@ def wong_reece_nodes(nodes: int) -> tuple[int, int]:
     return final, min(final, max(8, int(nodes) // 2))
 
 
-def wong_reece_contact(static: StaticState, wheel: Wheel, soil: Soil, load, slip, model,
-                       nodes: int = DEFAULT_NODES):
-    """Contact forces of the Wong–Reece wheel at one slip (module docstring), a `traction.ContactForces`.
+def _balance(static: StaticState, wheel: Wheel, soil: Soil, load, slip, model, start, nodes: int, linearised: bool):
+    """(log theta_1, the full rule's `wong_reece_sums` at theta_1, `RootInfo`) of the vertical balance.
 
-    Canonical scalar inputs (traceable, no raising). theta_1 solves the vertical balance
-    (implicit derivative); flags: NO_DYNAMIC_EQUILIBRIUM (no root below the axle),
-    SOIL_ABOVE_AXLE (theta_1 = pi/2), NOT_CONVERGED.
+    Coarse Newton iterations stop at a 1e-3 log step (the next iterate is within ~1e-6); the
+    full rule's Newton step squares that and absorbs the coarse rule's error (~1e-9 at 12 nodes).
+    `linearised`: the sums come from that step's own jvp, linearised to the root
+    (`roots.refined_root_values`); else from an evaluation at `refined_root`'s root, which carries
+    the implicit derivative. `_wong_reece_balance` takes its value from the first and its
+    derivatives from the second (they agree to ~1e-12 relative).
     """
     dtype = jnp.result_type(static.modulus)
     radius = wheel.radius
     shear_r = shear_radius(wheel, model)
-    eq_width = wheel.equivalent_width
-    k = static.modulus
-    tan_phi = jnp.tan(soil.phi)
     ratio = model.a0 + model.a1 * slip
     final_nodes, coarse = wong_reece_nodes(nodes)
     rule = arc_rule(soil.n, final_nodes, FRONT_GRADING, dtype)
     coarse_rule = arc_rule(soil.n, coarse, FRONT_GRADING, dtype)
 
-    def sums(theta1, rule=rule):
-        return wong_reece_sums(theta1, slip, radius, shear_r, k, soil.n, soil.c, tan_phi, soil.K, ratio, rule)
-
-    def vertical(s):
-        return eq_width * (radius * s["normal_cos"] + shear_r * s["shear_sin"])
-
-    def residual(log_theta1, rule=rule):
-        return jnp.log(vertical(sums(jnp.exp(log_theta1), rule)) / load)
+    def residual_and_sums(log_theta1, rule=rule):
+        s = wong_reece_sums(jnp.exp(log_theta1), slip, radius, shear_r, static.modulus, soil.n, soil.c,
+                            jnp.tan(soil.phi), soil.K, ratio, rule)
+        return jnp.log(_vertical(wheel, shear_r, s) / load), s
 
     log_upper = jnp.full_like(radius * load, math.log(_HALF_PI))
-    guess = jnp.log(jnp.clip(start_angle(static.entry_angle, ratio, soil.n), 1e-6, _HALF_PI))
-    # Coarse iterations stop at a 1e-3 log step (the next iterate is within ~1e-6); the full
-    # rule's Newton step squares that and absorbs the coarse rule's error (~1e-9 at 12 nodes).
-    log_theta1, info = refined_root(residual, lambda x: residual(x, coarse_rule), log_upper - _LOG_BRACKET,
-                                    log_upper, guess, coarse_atol=max(1e-3, 1e3 * float(jnp.finfo(dtype).eps)))
+    own = jnp.clip(start_angle(static.entry_angle, ratio, soil.n), 1e-6, _HALF_PI)
+    if start is not None:
+        # theta_1 = 2 asin(sqrt(z' / 2r)) of a usable neighbour's sinkage z' (-1 marks none)
+        neighbour = neighbour_start(start, jnp.full_like(own, -1.0), radius)
+        half_sin = jnp.sqrt(jnp.clip(neighbour / (2.0 * radius), 0.0, 0.5))
+        own = jnp.where(neighbour > 0, jnp.clip(2.0 * jnp.arcsin(half_sin), 1e-6, _HALF_PI), own)
+    bracket = (log_upper - _LOG_BRACKET, log_upper, jnp.log(own))
+    coarse_residual = lambda x: residual_and_sums(x, coarse_rule)[0]
+    tolerance = dict(coarse_atol=max(1e-3, 1e3 * float(jnp.finfo(dtype).eps)))
+    if linearised:
+        return refined_root_values(residual_and_sums, coarse_residual, *bracket, **tolerance)
+    log_theta1, info = refined_root(lambda x: residual_and_sums(x)[0], coarse_residual, *bracket, **tolerance)
+    return log_theta1, residual_and_sums(log_theta1)[1], info
+
+
+_wong_reece_balance = exact_derivatives(functools.partial(_balance, linearised=True),
+                                        functools.partial(_balance, linearised=False), nondiff_argnums=(7,))
+
+
+def _vertical(wheel: Wheel, shear_r, s) -> Array:
+    """F_z = b (r int sigma cos t + r_s int tau sin t) (N) of the sums `s`."""
+    return wheel.equivalent_width * (wheel.radius * s["normal_cos"] + shear_r * s["shear_sin"])
+
+
+def wong_reece_contact(static: StaticState, wheel: Wheel, soil: Soil, load, slip, model,
+                       nodes: int = DEFAULT_NODES, start=None):
+    """Contact forces of the Wong–Reece wheel at one slip (module docstring), a `traction.ContactForces`.
+
+    Canonical scalar inputs (traceable, no raising). theta_1 solves the vertical balance
+    (implicit derivative, `_balance`); flags: NO_DYNAMIC_EQUILIBRIUM (no root below the axle),
+    SOIL_ABOVE_AXLE (theta_1 = pi/2), NOT_CONVERGED. `start` (m, optional): a neighbouring
+    point's sinkage z' = r (1 - cos theta_1), where the iteration starts (`traction.neighbour_start`).
+    """
+    radius = wheel.radius
+    shear_r = shear_radius(wheel, model)
+    eq_width = wheel.equivalent_width
+    k = static.modulus
+    log_theta1, s, info = _wong_reece_balance(static, wheel, soil, load, slip, model, start, nodes)
     theta1 = jnp.exp(log_theta1)
-    s = sums(theta1)
     edge_cos, edge_sin, half_sin = edge_from_angle(theta1)
     sinkage = 2.0 * radius * half_sin * half_sin                # r (1 - cos theta_1)
     entry = EdgeAngle(angle=theta1, cos=edge_cos, sin=edge_sin, below_axle=theta1 < _HALF_PI)
-    status = equilibrium_flags(info, vertical(s), load)
+    status = equilibrium_flags(info, _vertical(wheel, shear_r, s), load)
     status |= jnp.where(entry.below_axle, 0, st.SOIL_ABOVE_AXLE)
     zero = jnp.zeros_like(theta1)
     return ContactForces(
@@ -201,5 +229,5 @@ def wong_reece_contact(static: StaticState, wheel: Wheel, soil: Soil, load, slip
         thrust=eq_width * shear_r * s["shear_cos"],
         compaction=eq_width * radius * s["normal_sin"],
         torque=eq_width * shear_r * shear_r * s["shear"],
-        vertical=vertical(s),
+        vertical=_vertical(wheel, shear_r, s),
         status=status.astype(jnp.int32))

@@ -26,10 +26,14 @@ def test_jvp_under_vmap_equilibrium():
         point = {**params, "slip": slip}
         tangent = {k: jnp.zeros_like(v) for k, v in point.items()}
         tangent["diameter"] = jnp.asarray(1.0)
-        return jax.jvp(fn, (point,), (tangent,))[1]
+        return jax.jvp(fn, (point,), (tangent,))
 
-    batched = jax.jit(jax.vmap(directional))(slips)
+    primal, batched = jax.jit(jax.vmap(directional))(slips)
     reverse = jacobian_fn(MODELS["flexible-equilibrium"])
     for index, slip in enumerate(slips):
         expected = reverse({**params, "slip": slip})["diameter"]
         np.testing.assert_allclose(np.asarray(batched[index]), np.asarray(expected), rtol=1e-10)
+        # A forward call takes the outputs from the last Newton step's jvp, linearised to the root;
+        # under jvp they are evaluated at the root (`traction._equilibrium_contact`): the same numbers.
+        forward = fn({**params, "slip": slip})
+        np.testing.assert_allclose(np.asarray(primal[index]), np.asarray(forward), rtol=1e-12, atol=0)

@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from flexwheel_jax.roots import increasing_root, refined_root
+from flexwheel_jax.roots import increasing_root, refined_root, refined_root_values
 
 
 def test_increasing_root_value_and_implicit_derivative():
@@ -51,3 +51,21 @@ def test_refined_root_beyond_the_bracket_is_no_root():
     assert not bool(info.bracketed) and float(x) == 1.0
     x, info = jax.jit(lambda: refined_root(lambda x: x - 0.9995, coarse, 0.0, 1.0, 0.5, coarse_rtol=1e-3))()
     assert bool(info.bracketed) and float(x) == pytest.approx(0.9995, abs=1e-14)
+
+
+def test_refined_root_values_are_the_values_at_the_root_to_second_order():
+    """The same root as `refined_root`, and values(x*) from the Newton step's own jvp, linearised from
+    the coarse root to x*: off by values''/2 (x* - x_c)^2 only (here 1e-4 -> ~1e-8 relative)."""
+    p = 2.0
+    full = lambda x: jnp.exp(x) - p
+    coarse = lambda x: jnp.exp(x) * (1.0 + 1e-4) - p
+    values = lambda x: {"square": x * x, "exp3": jnp.exp(3.0 * x)}
+    x, info = jax.jit(lambda: refined_root(full, coarse, -5.0, 5.0, 0.0, coarse_rtol=1e-3))()
+    x2, got, info2 = jax.jit(lambda: refined_root_values(lambda x: (full(x), values(x)), coarse, -5.0, 5.0, 0.0,
+                                                         coarse_rtol=1e-3))()
+    assert float(x2) == float(x) and info2 == info
+    step = 1e-4                                  # x* - x_c: the coarse root's offset, ln(1 + 1e-4)
+    for name, want in values(x).items():
+        second_order = {"square": 1.0, "exp3": 4.5 * float(want)}[name] * step * step
+        assert abs(float(got[name]) - float(want)) <= 1.1 * second_order, name
+        assert abs(float(got[name]) - float(want)) >= 0.5 * second_order, name    # linearised, not re-evaluated

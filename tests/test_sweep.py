@@ -116,6 +116,33 @@ def test_soil_and_load_axes_equilibrium_model():
     np.testing.assert_array_equal(columns["load"], load.ravel())
 
 
+@pytest.mark.parametrize("contact", ["flexible", "wong_reece"])
+def test_equilibrium_along_a_slip_axis_starts_from_the_neighbouring_slips(contact):
+    """A model with a per-point vertical balance and a slip axis: each device takes whole geometries
+    and solves their slips in order, each from its neighbours' sinkages (`sweep._along_slips`). The
+    numbers and flags are pointwise `fw.traction`'s (closed-form starts), also for unsorted slips,
+    invalid points inside a row (Wong–Reece at 0.6 and 0.9 on the small wheel), a wholly invalid row
+    and a padded batch of rows."""
+    model = fw.Model(contact=contact, sinkage="equilibrium")
+    slips = np.array([0.3, 0.05, 0.1, 0.9, 0.2, 0.0, 0.6])
+    grid = dict(width=np.array([0.15, 0.4, 0.3]), slip=slips, diameter=np.array([0.35, 0.9, 1.2]))
+    load = 9000.0
+    plan = _prepare(fw.REFERENCE_WHEEL, fw.JLU_M1, load, grid, model, fw.DEFAULT_NODES, 2, True).plan
+    rows = plan.per_device // len(slips)        # whole geometries per device, in batches of 2
+    assert plan.slip_scan and plan.chunk == 2 and plan.per_device == rows * len(slips) and rows % 2 == 0
+    assert rows * jax.device_count() > 9        # 9 geometries: padding rows on every device count
+    result = sweep(fw.REFERENCE_WHEEL, fw.JLU_M1, load, model=model, chunk_size=2, **grid)
+    width, slip, diameter = np.meshgrid(grid["width"], slips, grid["diameter"], indexing="ij")
+    reference = fw.traction(fw.REFERENCE_WHEEL.replace(width=width, diameter=diameter), fw.JLU_M1, load, slip,
+                            model=model, check=False)
+    np.testing.assert_array_equal(result.status, reference.status)
+    assert not result.valid[0, :, 0].any() and result.valid[:, :, 1:].all()
+    if contact == "wong_reece":
+        np.testing.assert_array_equal(result.valid[1, :, 0], slips < 0.5)
+    assert_traction_close(result, reference, load, mask=result.valid)
+    np.testing.assert_allclose(result.vertical_force[result.valid], load, rtol=1e-9)
+
+
 def test_invalid_points_are_flagged_not_raised(grid_result):
     # Same axis names and lengths as GRID (the compiled sweep is reused), extreme values:
     # a heavy load on tiny wheels (no equilibrium), high slip (soil above the axle), and
