@@ -44,13 +44,19 @@ if os.environ.get("FLEXWHEEL_TEST_STORE", "on") == "off":
     kernel_store.disable()
 
 
-# The longest files first (seconds measured in one process on the 2-core machine, rounded): with
-# `--dist loadfile` each file runs whole on one worker, so starting the long ones first keeps both
-# workers busy to the end instead of leaving one long file for last. Order only; nothing is skipped.
+# The longest files first (seconds of their tests in one suite run on the 2-core machine, rounded;
+# /tmp timing plugin, this session): with `--dist loadfile` each file runs whole on one worker,
+# so starting the long ones first keeps both workers busy to the end instead of leaving one long
+# file for last. pyproject's `--no-loadscope-reorder` makes xdist keep this order (by default it
+# sorts files by their number of tests, which started the 245 s file after 290 s and the 72 s
+# benchmark file last, 58 s before the other worker finished). Order only; nothing is skipped.
 _LONGEST_FIRST = {
-    "test_properties.py": 190, "test_robust_mission.py": 180, "test_robust.py": 145, "test_mission.py": 140, "test_grad.py": 95,
-    "test_vehicle.py": 75, "test_sweep.py": 65, "test_validation.py": 60, "test_design.py": 60,
-    "test_benchmark.py": 50, "test_reference.py": 45, "test_robust_statistics.py": 40,
+    "test_robust_mission.py": 245, "test_properties.py": 165, "test_mission.py": 164, "test_sweep.py": 115,
+    "test_vehicle.py": 109, "test_robust.py": 105, "test_design.py": 86, "test_benchmark.py": 72,
+    "test_grad.py": 61, "test_robust_statistics.py": 49, "test_cache.py": 47, "test_experiment_scripts.py": 40,
+    "test_cli_and_walls.py": 35, "test_validation.py": 34, "test_reference.py": 33, "test_sensitivity.py": 32,
+    "test_study_scripts.py": 21, "test_invalid_states.py": 17, "test_jit_vmap.py": 15, "test_kernel_store.py": 15,
+    "test_jvp.py": 15,
 }
 
 
