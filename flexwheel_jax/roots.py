@@ -203,8 +203,9 @@ def refined_root_values(
     the values at x* = x_c - F/F' are then values(x_c) + values'(x_c) (x* - x_c), exact to second
     order in that step (~1e-6 relative after the coarse iterations: ~1e-12), so the full rule is
     evaluated once instead of twice (Newton step, then values at the root). Nothing here is meant
-    to be differentiated: callers put exact derivatives around it (the equilibrium sinkage's
-    `custom_jvp` in `traction`, which differentiates `refined_root` and values(x*) instead).
+    to be differentiated: callers put exact derivatives around it with `exact_derivatives`, whose
+    derivatives are those of `refined_root` and values(x*) (the equilibrium sinkage in `traction`,
+    the Wong–Reece balance in `wong_reece`).
     """
     dtype = jnp.result_type(guess)
     lower, upper, guess = (jax.lax.stop_gradient(jnp.asarray(a, dtype)) for a in (lower, upper, guess))
