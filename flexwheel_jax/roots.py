@@ -193,20 +193,26 @@ def refined_root_values(
     upper: Float[Array, ""],
     guess: Float[Array, ""],
     *,
+    linearised: bool = True,
     coarse_rtol: float = 0.0,
     coarse_atol: float = 0.0,
 ) -> tuple[Float[Array, ""], object, RootInfo]:
     """`refined_root`'s root x* of F, and values(x*), from `residual_and_values(x) = (F(x), values(x))`
-    (values: a pytree of float arrays), for a forward evaluation only (no derivatives).
+    (values: a pytree of float arrays).
 
-    The Newton step's own `jvp` gives F, F' and values, values' at the last coarse iterate x_c;
-    the values at x* = x_c - F/F' are then values(x_c) + values'(x_c) (x* - x_c), exact to second
-    order in that step (~1e-6 relative after the coarse iterations: ~1e-12), so the full rule is
-    evaluated once instead of twice (Newton step, then values at the root). Nothing here is meant
-    to be differentiated: callers put exact derivatives around it with `exact_derivatives`, whose
-    derivatives are those of `refined_root` and values(x*) (the equilibrium sinkage in `traction`,
-    the Wong–Reece balance in `wong_reece`).
+    `linearised` (static, default): for a forward evaluation only (no derivatives). The Newton
+    step's own `jvp` gives F, F' and values, values' at the last coarse iterate x_c; the values at
+    x* = x_c - F/F' are then values(x_c) + values'(x_c) (x* - x_c), exact to second order in that
+    step (~1e-6 relative after the coarse iterations: ~1e-12), so the full rule is evaluated once
+    instead of twice (Newton step, then values at the root). Otherwise x* is `refined_root`'s,
+    with its implicit derivative, and the values are evaluated there. Callers pair the two with
+    `exact_derivatives` (the value of the first, the derivatives of the second: the equilibrium
+    sinkage in `traction`, the Wong–Reece balance in `wong_reece`).
     """
+    if not linearised:
+        root, info = refined_root(lambda x: residual_and_values(x)[0], coarse_residual, lower, upper, guess,
+                                  coarse_rtol=coarse_rtol, coarse_atol=coarse_atol)
+        return root, residual_and_values(root)[1], info
     dtype = jnp.result_type(guess)
     lower, upper, guess = (jax.lax.stop_gradient(jnp.asarray(a, dtype)) for a in (lower, upper, guess))
     root, values, aux = _coarse_then_newton(residual_and_values, coarse_residual, lower, upper, guess,

@@ -37,7 +37,7 @@ from .kernel_store import StoredJit
 from .model import Model, as_model, contact_family
 from .params import Soil, Wheel, _common_float_dtype, canonicalize, is_concrete, validate_inputs
 from .quadrature import DEFAULT_NODES
-from .roots import exact_derivatives, refined_root, refined_root_values
+from .roots import exact_derivatives, refined_root_values
 from .soil_mechanics import friction_terms, passive_factor, safe_power
 from .static import StaticState, broadcast_map, solve_static
 
@@ -264,8 +264,8 @@ def _equilibrium_solve(static, wheel, soil, load, slip, start, nodes, linearised
     then within ~1e-6 of the coarse root, which is within 1e-8 of the full rule's over the design
     box, 1e-10 on the benchmark grid), then one step of the full rule's, which squares that
     distance to ~1e-12. `linearised`: the forces come from that step's own jvp, linearised to
-    the root (`roots.refined_root_values`: the full rule runs once, not twice); else the root is
-    `refined_root`'s, with its implicit derivative, and the forces are evaluated there.
+    the root (the full rule runs once, not twice); else the root is `refined_root`'s, with its
+    implicit derivative, and the forces are evaluated there (`roots.refined_root_values`).
     `_equilibrium_contact` takes its value from the first and its derivatives from the second;
     the two agree to ~1e-12 relative.
     """
@@ -281,12 +281,8 @@ def _equilibrium_solve(static, wheel, soil, load, slip, start, nodes, linearised
     guess = neighbour_start(start, jnp.minimum(equilibrium_start(static.sinkage, wheel.rebound, soil.n),
                                                0.9 * upper), upper)
     coarse_residual = lambda z: forces_at(z, coarse)[0]
-    bracket = (jnp.zeros_like(upper), upper, guess)
-    if linearised:
-        return refined_root_values(forces_at, coarse_residual, *bracket, coarse_rtol=EQUILIBRIUM_COARSE_RTOL)
-    sinkage, info = refined_root(lambda z: forces_at(z)[0], coarse_residual, *bracket,
-                                 coarse_rtol=EQUILIBRIUM_COARSE_RTOL)
-    return sinkage, forces_at(sinkage)[1], info
+    return refined_root_values(forces_at, coarse_residual, jnp.zeros_like(upper), upper, guess,
+                               linearised=linearised, coarse_rtol=EQUILIBRIUM_COARSE_RTOL)
 
 
 _equilibrium_contact = exact_derivatives(functools.partial(_equilibrium_solve, linearised=True),
@@ -302,11 +298,10 @@ def source_contact(static: StaticState, wheel: Wheel, soil: Soil, load, slip, mo
     neighbouring point's z' to start the equilibrium iteration from (`neighbour_start`;
     ignored by the Lyasko sinkage).
     """
-    setup = _setup(static, wheel, soil, nodes)
     flag = jnp.zeros((), jnp.int32)
     if model.sinkage == "lyasko":
         sinkage = lyasko_sinkage(static.sinkage, slip)
-        forces = _contact(static, wheel, soil, slip, sinkage, setup)
+        forces = _contact(static, wheel, soil, slip, sinkage, _setup(static, wheel, soil, nodes))
     else:
         sinkage, forces, info = _equilibrium_contact(static, wheel, soil, load, slip, start, nodes)
         forces["entry"] = edge_from_height(static.deformation + sinkage, wheel.radius)

@@ -41,6 +41,7 @@ from __future__ import annotations
 import functools
 import math
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array
@@ -50,7 +51,7 @@ from .contact import _log_near_one, _points
 from .geometry import EdgeAngle, edge_from_angle
 from .params import Soil, Wheel
 from .quadrature import DEFAULT_NODES, FRONT_GRADING, arc_rule, node_sum
-from .roots import exact_derivatives, refined_root, refined_root_values
+from .roots import exact_derivatives, refined_root_values
 from .static import StaticState, rigid_balance
 from .soil_mechanics import positive_power, safe_power
 from .traction import ContactForces, equilibrium_flags, neighbour_start
@@ -172,25 +173,24 @@ def _balance(static: StaticState, wheel: Wheel, soil: Soil, load, slip, model, s
     rule = arc_rule(soil.n, final_nodes, FRONT_GRADING, dtype)
     coarse_rule = arc_rule(soil.n, coarse, FRONT_GRADING, dtype)
 
+    tan_phi = jnp.tan(soil.phi)
+
     def residual_and_sums(log_theta1, rule=rule):
         s = wong_reece_sums(jnp.exp(log_theta1), slip, radius, shear_r, static.modulus, soil.n, soil.c,
-                            jnp.tan(soil.phi), soil.K, ratio, rule)
+                            tan_phi, soil.K, ratio, rule)
         return jnp.log(_vertical(wheel, shear_r, s) / load), s
 
     log_upper = jnp.full_like(radius * load, math.log(_HALF_PI))
-    own = jnp.clip(start_angle(static.entry_angle, ratio, soil.n), 1e-6, _HALF_PI)
+    guess = start_angle(static.entry_angle, ratio, soil.n)
     if start is not None:
-        # theta_1 = 2 asin(sqrt(z' / 2r)) of a usable neighbour's sinkage z' (-1 marks none)
-        neighbour = neighbour_start(start, jnp.full_like(own, -1.0), radius)
-        half_sin = jnp.sqrt(jnp.clip(neighbour / (2.0 * radius), 0.0, 0.5))
-        own = jnp.where(neighbour > 0, jnp.clip(2.0 * jnp.arcsin(half_sin), 1e-6, _HALF_PI), own)
-    bracket = (log_upper - _LOG_BRACKET, log_upper, jnp.log(own))
+        # theta_1 = 2 asin(sqrt(z' / 2r)) of the neighbour's sinkage z', where it is usable
+        neighbour = jax.lax.stop_gradient(jnp.asarray(start, dtype))
+        neighbour_angle = 2.0 * jnp.arcsin(jnp.sqrt(jnp.clip(neighbour / (2.0 * radius), 0.0, 0.5)))
+        guess = neighbour_start(neighbour_angle, guess, _HALF_PI)
+    guess = jnp.log(jnp.clip(guess, 1e-6, _HALF_PI))
     coarse_residual = lambda x: residual_and_sums(x, coarse_rule)[0]
-    tolerance = dict(coarse_atol=max(1e-3, 1e3 * float(jnp.finfo(dtype).eps)))
-    if linearised:
-        return refined_root_values(residual_and_sums, coarse_residual, *bracket, **tolerance)
-    log_theta1, info = refined_root(lambda x: residual_and_sums(x)[0], coarse_residual, *bracket, **tolerance)
-    return log_theta1, residual_and_sums(log_theta1)[1], info
+    return refined_root_values(residual_and_sums, coarse_residual, log_upper - _LOG_BRACKET, log_upper, guess,
+                               linearised=linearised, coarse_atol=max(1e-3, 1e3 * float(jnp.finfo(dtype).eps)))
 
 
 _wong_reece_balance = exact_derivatives(functools.partial(_balance, linearised=True),
