@@ -7,8 +7,22 @@ import os
 import sys
 from pathlib import Path
 
-import jax
-import pytest
+# Compilation is most of the suite's time, and most kernels run once or a few times per test. XLA
+# compiles them about twice as fast with its older loop emitters and LLVM at -O1 instead of -O2
+# (same IEEE arithmetic, no fast-math in either; results agree to round-off), and the long-running
+# robust optimisations run no slower. Set here, before JAX's backend starts, so the worker and every
+# script a test starts (they inherit the environment) use the same options; they are part of the
+# compilation cache's key, so a script finds the kernels the tests compiled. The library, the scripts
+# and the CLI never set XLA flags. FLEXWHEEL_TEST_XLA=default runs the suite with XLA's defaults.
+# Measured (fresh cache, `pytest -q`, 2 cores): see README, "Tests".
+TEST_XLA_FLAGS = ("--xla_cpu_use_fusion_emitters=false", "--xla_backend_optimization_level=1")
+if os.environ.get("FLEXWHEEL_TEST_XLA", "fast") != "default":
+    _given = os.environ.get("XLA_FLAGS", "").split()
+    os.environ["XLA_FLAGS"] = " ".join(_given + [f for f in TEST_XLA_FLAGS if f.split("=")[0] not in
+                                                 {g.split("=")[0] for g in _given}])
+
+import jax  # noqa: E402
+import pytest  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_numpy_dtype_promotion", "strict")
@@ -45,23 +59,32 @@ if os.environ.get("FLEXWHEEL_TEST_STORE", "on") == "off":
 
 
 # The longest files first (seconds of their tests in one suite run on the 2-core machine, rounded;
-# /tmp timing plugin, this session): with `--dist loadfile` each file runs whole on one worker,
-# so starting the long ones first keeps both workers busy to the end instead of leaving one long
-# file for last. pyproject's `--no-loadscope-reorder` makes xdist keep this order (by default it
-# sorts files by their number of tests, which started the 245 s file after 290 s and the 72 s
-# benchmark file last, 58 s before the other worker finished). Order only; nothing is skipped.
+# /tmp timing plugin, this session, with TEST_XLA_FLAGS): with `--dist loadfile` each file runs whole
+# on one worker, so starting the long ones first keeps both workers busy to the end instead of leaving
+# one long file for last. pyproject's `--no-loadscope-reorder` makes xdist keep this order (by default
+# it sorts files by their number of tests). Order only; nothing is skipped.
 _LONGEST_FIRST = {
-    "test_robust_mission.py": 245, "test_properties.py": 165, "test_mission.py": 164, "test_sweep.py": 115,
-    "test_vehicle.py": 109, "test_robust.py": 105, "test_design.py": 86, "test_benchmark.py": 72,
-    "test_grad.py": 61, "test_robust_statistics.py": 49, "test_cache.py": 47, "test_experiment_scripts.py": 40,
-    "test_cli_and_walls.py": 35, "test_validation.py": 34, "test_reference.py": 33, "test_sensitivity.py": 32,
-    "test_study_scripts.py": 21, "test_invalid_states.py": 17, "test_jit_vmap.py": 15, "test_kernel_store.py": 15,
-    "test_jvp.py": 15,
+    "test_robust_mission.py": 192, "test_properties.py": 122, "test_mission.py": 107, "test_robust.py": 77,
+    "test_sweep.py": 68, "test_vehicle.py": 55, "test_grad.py": 55, "test_design.py": 51,
+    "test_benchmark.py": 49, "test_robust_statistics.py": 30, "test_pareto_vs_nsga2.py": 29,
+    "test_cli_and_walls.py": 29, "test_cache.py": 23, "test_experiment_scripts.py": 21,
+    "test_validation.py": 19, "test_study_scripts.py": 17, "test_sensitivity.py": 15, "test_reference.py": 12,
+    "test_jvp.py": 12,
 }
+# test_mission.py starts beside test_robust_mission.py: it compiles the 8-lane mission kernel that the
+# robust file's nominal optimum needs about 100 s later and then loads from the shared cache. After
+# test_properties.py, both workers compiled that kernel at the same time (a timed run: 53 s on one
+# worker while the other's chance-constrained optimum waited on its own copy).
+_STARTS_WITH = ("test_robust_mission.py", "test_mission.py")
+
+
+def _start_order(name: str) -> tuple:
+    first = _STARTS_WITH.index(name) if name in _STARTS_WITH else len(_STARTS_WITH)
+    return first, -_LONGEST_FIRST.get(name, 0)
 
 
 def pytest_collection_modifyitems(session, config, items):
-    items.sort(key=lambda item: -_LONGEST_FIRST.get(item.path.name, 0))
+    items.sort(key=lambda item: _start_order(item.path.name))
 
 
 @pytest.fixture

@@ -225,7 +225,9 @@ SHARDED = textwrap.dedent("""
 @pytest.fixture(scope="module", autouse=True)
 def sharded_run(tmp_path_factory):
     """Start the 4-device subprocess when this module starts, so it runs alongside the other tests."""
-    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    env = dict(os.environ)      # the suite's compile options stay; only a device-count flag goes
+    env["XLA_FLAGS"] = " ".join(f for f in env.get("XLA_FLAGS", "").split()
+                                if not f.startswith("--xla_force_host_platform_device_count"))
     env.update(JAX_NUM_CPU_DEVICES="4", JAX_PLATFORMS="cpu")
     out = tmp_path_factory.mktemp("sharded") / "sharded.npz"
     proc = subprocess.Popen([sys.executable, "-c", SHARDED, str(out)], env=env, text=True,
