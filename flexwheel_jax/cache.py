@@ -13,6 +13,13 @@ safe (the next run compiles again).
 
 Its subdirectory ``exported/`` holds the lowered kernels of `flexwheel_jax.kernel_store`, so a
 warm run skips tracing and lowering as well as compilation.
+
+`use_fast_compile_options()` (called by `optimize/size_wheel.py`, `flexwheel predict` and the
+test suite, never on import) asks XLA for cheaper compilation: its older loop emitters and LLVM
+at -O1 instead of -O2 (`FAST_COMPILE_FLAGS`). Same IEEE arithmetic (neither enables
+fast-math); a cold `size_wheel.py` run takes about 27 % less time. ``FLEXWHEEL_XLA_OPTIONS=default``
+keeps XLA's defaults. The library's sweeps, and the benchmark's throughput figures, use XLA's
+defaults unless a program calls it.
 """
 
 from __future__ import annotations
@@ -20,13 +27,20 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-__all__ = ["ENVIRONMENT_VARIABLE", "EXPORTED_SUBDIRECTORY", "cache_directory", "enable_compilation_cache"]
+__all__ = ["ENVIRONMENT_VARIABLE", "EXPORTED_SUBDIRECTORY", "FAST_COMPILE_FLAGS", "OPTIONS_VARIABLE", "cache_directory",
+           "enable_compilation_cache", "merged_xla_flags", "use_fast_compile_options"]
 
 #: The environment variable that moves (a path) or disables (off/0/none/false/empty) the cache.
 ENVIRONMENT_VARIABLE = "FLEXWHEEL_CACHE_DIR"
 _OFF = {"", "0", "off", "none", "false", "no"}
 #: Subdirectory of the cache with the exported (lowered) kernels of `flexwheel_jax.kernel_store`.
 EXPORTED_SUBDIRECTORY = "exported"
+#: XLA flags of `use_fast_compile_options`: the loop emitters XLA used before its fusion emitters,
+#: and LLVM at -O1. Kernels compile 1.15–2.1x faster and the optimiser's kernels run as fast
+#: (docs/performance.md, "Compile options").
+FAST_COMPILE_FLAGS = ("--xla_cpu_use_fusion_emitters=false", "--xla_backend_optimization_level=1")
+#: The environment variable that keeps XLA's default compile options (``default``).
+OPTIONS_VARIABLE = "FLEXWHEEL_XLA_OPTIONS"
 
 
 def cache_directory() -> Path | None:
@@ -69,3 +83,36 @@ def enable_compilation_cache(min_compile_seconds: float = 0.0) -> Path | None:
 
     kernel_store.enable(path / EXPORTED_SUBDIRECTORY)
     return path
+
+
+def merged_xla_flags(given: str, extra=FAST_COMPILE_FLAGS) -> str:
+    """`given` (an ``XLA_FLAGS`` value) with each flag of `extra` appended unless `given` sets that
+    flag already (the user's value wins)."""
+    flags = given.split()
+    named = {flag.split("=")[0] for flag in flags}
+    return " ".join(flags + [flag for flag in extra if flag.split("=")[0] not in named])
+
+
+def use_fast_compile_options() -> bool:
+    """Add `FAST_COMPILE_FLAGS` to ``XLA_FLAGS`` (`merged_xla_flags`) for this process and the
+    processes it starts, unless ``FLEXWHEEL_XLA_OPTIONS=default``. Returns True when they are set.
+
+    XLA reads its flags when JAX's backend starts (the first computation): called after that, with
+    the flags not yet given, it changes nothing and warns. The flags are part of the compilation
+    cache's key. A flag the user already gave in ``XLA_FLAGS`` keeps the user's value.
+    """
+    import warnings
+
+    from jax._src import xla_bridge
+
+    if os.environ.get(OPTIONS_VARIABLE, "fast").strip().lower() == "default":
+        return False
+    given = os.environ.get("XLA_FLAGS", "")
+    if merged_xla_flags(given) == " ".join(given.split()):
+        return True                     # already given (by the user, or by a parent process)
+    if xla_bridge.backends_are_initialized():
+        warnings.warn("use_fast_compile_options: JAX's backend has already started, XLA's compile "
+                      "options stay as they are; call it before the first computation", stacklevel=2)
+        return False
+    os.environ["XLA_FLAGS"] = merged_xla_flags(given)
+    return True

@@ -105,13 +105,14 @@ def _table(title: str, slips, result) -> str:
 
 
 def predict(args) -> int:
+    from .cache import enable_compilation_cache, use_fast_compile_options
+
+    use_fast_compile_options()          # cheaper XLA compilation, before the first computation (=default: off)
     import jax
 
     if not args.float32:
         jax.config.update("jax_enable_x64", True)
     import jax.numpy as jnp
-
-    from .cache import enable_compilation_cache
 
     enable_compilation_cache()          # $FLEXWHEEL_CACHE_DIR moves it, =off disables it
 

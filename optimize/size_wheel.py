@@ -58,11 +58,12 @@ def parse_args(argv=None):
 def main(argv=None) -> int:
     args = parse_args(argv)
     os.environ.setdefault("MPLBACKEND", "Agg")
+    from flexwheel_jax.cache import enable_compilation_cache, use_fast_compile_options
+
+    use_fast_compile_options()          # cheaper XLA compilation, before the first computation (=default: off)
     import jax
 
     jax.config.update("jax_enable_x64", True)
-    from flexwheel_jax.cache import enable_compilation_cache
-
     enable_compilation_cache()          # warm runs load the compiled kernels ($FLEXWHEEL_CACHE_DIR, =off)
     import flexwheel_jax.design as fwd
 

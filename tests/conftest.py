@@ -7,19 +7,15 @@ import os
 import sys
 from pathlib import Path
 
-# Compilation is most of the suite's time, and most kernels run once or a few times per test. XLA
-# compiles them about twice as fast with its older loop emitters and LLVM at -O1 instead of -O2
-# (same IEEE arithmetic, no fast-math in either; results agree to round-off), and the long-running
-# robust optimisations run no slower. Set here, before JAX's backend starts, so the worker and every
+# Compilation is most of the suite's time, and most kernels run once or a few times per test: the
+# suite compiles with `cache.FAST_COMPILE_FLAGS` (XLA's older loop emitters, LLVM -O1), as
+# size_wheel.py and the CLI do. Set here, before JAX's backend starts, so each worker and every
 # script a test starts (they inherit the environment) use the same options; they are part of the
-# compilation cache's key, so a script finds the kernels the tests compiled. The library, the scripts
-# and the CLI never set XLA flags. FLEXWHEEL_TEST_XLA=default runs the suite with XLA's defaults.
-# Measured (fresh cache, `pytest -q`, 2 cores): see README, "Tests".
-TEST_XLA_FLAGS = ("--xla_cpu_use_fusion_emitters=false", "--xla_backend_optimization_level=1")
-if os.environ.get("FLEXWHEEL_TEST_XLA", "fast") != "default":
-    _given = os.environ.get("XLA_FLAGS", "").split()
-    os.environ["XLA_FLAGS"] = " ".join(_given + [f for f in TEST_XLA_FLAGS if f.split("=")[0] not in
-                                                 {g.split("=")[0] for g in _given}])
+# compilation cache's key, so a script finds the kernels the tests compiled. Same IEEE arithmetic;
+# FLEXWHEEL_XLA_OPTIONS=default runs the suite with XLA's defaults. Measured: README, "Tests".
+from flexwheel_jax.cache import use_fast_compile_options  # noqa: E402
+
+use_fast_compile_options()
 
 import jax  # noqa: E402
 import pytest  # noqa: E402

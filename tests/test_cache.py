@@ -66,3 +66,48 @@ def test_small_kernels_are_stored_too(tmp_path):
         subprocess.run([sys.executable, "-c", code, *threshold], env=env, check=True, timeout=300)
         stored = [p for p in (tmp_path / name).iterdir() if p.is_file()]
         assert (len(stored) > 0) == (name == "default"), (name, stored)
+
+
+# ----------------------------------------------------------------------------- compile options
+
+def test_merged_xla_flags_keep_the_users_values():
+    fast = " ".join(cache.FAST_COMPILE_FLAGS)
+    assert cache.merged_xla_flags("") == fast
+    assert cache.merged_xla_flags("--xla_force_host_platform_device_count=2") == \
+        "--xla_force_host_platform_device_count=2 " + fast
+    mine = "--xla_backend_optimization_level=3"
+    assert cache.merged_xla_flags(mine) == mine + " --xla_cpu_use_fusion_emitters=false"
+    assert cache.merged_xla_flags(cache.merged_xla_flags(mine)) == cache.merged_xla_flags(mine)
+
+
+def test_fast_compile_options_after_the_backend_started_warn(monkeypatch):
+    import pytest
+
+    jax.numpy.zeros(1).block_until_ready()                         # the backend has started
+    monkeypatch.setenv("XLA_FLAGS", "--xla_force_host_platform_device_count=1")
+    monkeypatch.delenv(cache.OPTIONS_VARIABLE, raising=False)
+    with pytest.warns(UserWarning, match="backend has already started"):
+        assert cache.use_fast_compile_options() is False
+    assert os.environ["XLA_FLAGS"] == "--xla_force_host_platform_device_count=1"     # unchanged
+    monkeypatch.setenv("XLA_FLAGS", " ".join(cache.FAST_COMPILE_FLAGS))
+    assert cache.use_fast_compile_options() is True                # already given: nothing to do, no warning
+    monkeypatch.setenv(cache.OPTIONS_VARIABLE, "default")
+    monkeypatch.setenv("XLA_FLAGS", "")
+    assert cache.use_fast_compile_options() is False and os.environ["XLA_FLAGS"] == ""
+
+
+def test_scripts_and_the_cli_set_the_options_and_the_library_does_not():
+    """A fresh process: importing the library leaves XLA_FLAGS alone; the CLI's predict sets the flags
+    before its first computation (the flags then in effect are read from the environment it leaves)."""
+    env = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", cache.OPTIONS_VARIABLE)}
+    env.update(JAX_PLATFORMS="cpu")         # the run's cache: the predict kernel is the CLI tests' one
+    code = ("import os, sys, flexwheel_jax, flexwheel_jax.design; print(repr(os.environ.get('XLA_FLAGS')));"
+            "from flexwheel_jax import cli; code = cli.main(['predict', '--slip', '0.2']);"
+            "print(repr(os.environ.get('XLA_FLAGS'))); sys.exit(code)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=ROOT,
+                         timeout=300)
+    assert out.returncode == 0, out.stderr
+    lines = out.stdout.strip().splitlines()
+    assert lines[0] == "None"
+    assert lines[-1] == repr(" ".join(cache.FAST_COMPILE_FLAGS))
+    assert "backend has already started" not in out.stderr
