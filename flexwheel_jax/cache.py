@@ -41,6 +41,15 @@ EXPORTED_SUBDIRECTORY = "exported"
 FAST_COMPILE_FLAGS = ("--xla_cpu_use_fusion_emitters=false", "--xla_backend_optimization_level=1")
 #: The environment variable that keeps XLA's default compile options (``default``).
 OPTIONS_VARIABLE = "FLEXWHEEL_XLA_OPTIONS"
+#: The oldest jaxlib these flags were checked with. XLA aborts the process on a flag it does not
+#: know, so older jaxlibs keep XLA's defaults.
+FAST_COMPILE_SINCE_JAXLIB = (0, 10, 0)
+
+
+def _jaxlib_version() -> tuple:
+    import jaxlib
+
+    return tuple(int(part) for part in jaxlib.__version__.split(".")[:3] if part.isdigit())
 
 
 def cache_directory() -> Path | None:
@@ -95,7 +104,9 @@ def merged_xla_flags(given: str, extra=FAST_COMPILE_FLAGS) -> str:
 
 def use_fast_compile_options() -> bool:
     """Add `FAST_COMPILE_FLAGS` to ``XLA_FLAGS`` (`merged_xla_flags`) for this process and the
-    processes it starts, unless ``FLEXWHEEL_XLA_OPTIONS=default``. Returns True when they are set.
+    processes it starts, unless ``FLEXWHEEL_XLA_OPTIONS=default`` or jaxlib is older than
+    `FAST_COMPILE_SINCE_JAXLIB` (XLA would abort on a flag it does not know). Returns True when
+    they are set.
 
     XLA reads its flags when JAX's backend starts (the first computation): called after that, with
     the flags not yet given, it changes nothing and warns. The flags are part of the compilation
@@ -106,6 +117,8 @@ def use_fast_compile_options() -> bool:
     from jax._src import xla_bridge
 
     if os.environ.get(OPTIONS_VARIABLE, "fast").strip().lower() == "default":
+        return False
+    if _jaxlib_version() < FAST_COMPILE_SINCE_JAXLIB:
         return False
     given = os.environ.get("XLA_FLAGS", "")
     if merged_xla_flags(given) == " ".join(given.split()):

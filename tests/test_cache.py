@@ -96,6 +96,14 @@ def test_fast_compile_options_after_the_backend_started_warn(monkeypatch):
     assert cache.use_fast_compile_options() is False and os.environ["XLA_FLAGS"] == ""
 
 
+def test_fast_compile_options_leave_older_jaxlibs_alone(monkeypatch):
+    """XLA aborts on a flag it does not know: below FAST_COMPILE_SINCE_JAXLIB nothing is added."""
+    monkeypatch.delenv(cache.OPTIONS_VARIABLE, raising=False)
+    monkeypatch.setenv("XLA_FLAGS", "")
+    monkeypatch.setattr(cache, "_jaxlib_version", lambda: (0, 4, 30))
+    assert cache.use_fast_compile_options() is False and os.environ["XLA_FLAGS"] == ""
+
+
 def test_scripts_and_the_cli_set_the_options_and_the_library_does_not():
     """A fresh process: importing the library leaves XLA_FLAGS alone; the CLI's predict sets the flags
     before its first computation (the flags then in effect are read from the environment it leaves)."""
