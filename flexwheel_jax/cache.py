@@ -47,9 +47,9 @@ FAST_COMPILE_SINCE_JAXLIB = (0, 10, 0)
 
 
 def _jaxlib_version() -> tuple:
-    import jaxlib
+    from jax._src import lib          # jax's own parsed jaxlib version, as its version checks use
 
-    return tuple(int(part) for part in jaxlib.__version__.split(".")[:3] if part.isdigit())
+    return tuple(lib.version)
 
 
 def cache_directory() -> Path | None:
@@ -121,11 +121,12 @@ def use_fast_compile_options() -> bool:
     if _jaxlib_version() < FAST_COMPILE_SINCE_JAXLIB:
         return False
     given = os.environ.get("XLA_FLAGS", "")
-    if merged_xla_flags(given) == " ".join(given.split()):
+    merged = merged_xla_flags(given)
+    if merged == " ".join(given.split()):
         return True                     # already given (by the user, or by a parent process)
     if xla_bridge.backends_are_initialized():
         warnings.warn("use_fast_compile_options: JAX's backend has already started, XLA's compile "
                       "options stay as they are; call it before the first computation", stacklevel=2)
         return False
-    os.environ["XLA_FLAGS"] = merged_xla_flags(given)
+    os.environ["XLA_FLAGS"] = merged
     return True

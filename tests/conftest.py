@@ -13,7 +13,7 @@ from pathlib import Path
 # script a test starts (they inherit the environment) use the same options; they are part of the
 # compilation cache's key, so a script finds the kernels the tests compiled. Same IEEE arithmetic;
 # FLEXWHEEL_XLA_OPTIONS=default runs the suite with XLA's defaults. Measured: README, "Tests".
-from flexwheel_jax.cache import use_fast_compile_options  # noqa: E402
+from flexwheel_jax.cache import use_fast_compile_options
 
 use_fast_compile_options()
 
@@ -55,7 +55,7 @@ if os.environ.get("FLEXWHEEL_TEST_STORE", "on") == "off":
 
 
 # The longest files first (seconds of their tests in one suite run on the 2-core machine, rounded;
-# /tmp timing plugin, this session, with TEST_XLA_FLAGS): with `--dist loadfile` each file runs whole
+# /tmp timing plugin, this session, with cache.FAST_COMPILE_FLAGS): with `--dist loadfile` each file runs whole
 # on one worker, so starting the long ones first keeps both workers busy to the end instead of leaving
 # one long file for last. pyproject's `--no-loadscope-reorder` makes xdist keep this order (by default
 # it sorts files by their number of tests). Order only; nothing is skipped.
