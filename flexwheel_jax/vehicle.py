@@ -11,8 +11,9 @@ on a soil whose gravity is g, in a condition (slope alpha, tow T_w). Per wheel:
     energy          e = N T(i*) / (r (1 - i*) eta)   (J/m; 1 Wh/km = 3.6 J/m)
 
 (wheel speed omega = v / (r (1 - i*)), traction power N T omega / eta.) Both roots are
-bracketed by scanning the residual on a grid (`SCAN_POINTS` slips or slopes) for its first
-sign change and then solved by `roots.increasing_root` on that interval; derivatives of the
+bracketed by scanning the residual on a grid (`SCAN_POINTS` slips or slopes, `scan_grid`) for its
+first sign change and then solved by `roots.increasing_root` on that interval, from the zero of
+the cubic through the four nearest grid values; derivatives of the
 root and of everything evaluated there come from the implicit function theorem
 (`jax.lax.custom_root`), never from the iterations.
 
@@ -43,11 +44,11 @@ from .roots import _tangent_solve, increasing_root
 from .traction import Traction, traction_point
 
 __all__ = ["Vehicle", "Condition", "OperatingPoint", "Gradeability", "VehicleRoot", "SCAN_POINTS", "MAX_SLOPE",
-           "solve_vehicle_root",
+           "solve_vehicle_root", "scan_grid",
            "wheel_load", "required_pull", "operating_point", "gradeability", "energy_per_distance",
            "JOULES_PER_METRE_PER_WH_PER_KM"]
 
-#: Grid points of the bracket scan (slip or slope).
+#: Grid points of the bracket scan (slip or slope; `scan_grid`).
 SCAN_POINTS = 24
 #: Largest slope of the gradeability search (rad): 45 deg.
 MAX_SLOPE = 0.25 * math.pi
@@ -139,12 +140,40 @@ class Gradeability(NamedTuple):
         return self.status == 0
 
 
+def _inverse_cubic_guess(grid: Array, values: Array, index, secant) -> Array:
+    """Start of the Newton iteration: the zero of the cubic x(R) through the four grid points
+    around the bracket [grid[index], grid[index + 1]] (inverse interpolation, Lagrange form),
+    where the residual increases over them and that zero lies inside the bracket; else `secant`.
+
+    Its error is of the fourth order in the grid spacing (the secant's, of the second): on 14
+    random designs of the default mission it leaves the Newton iteration at most two residual
+    evaluations instead of five (docs/mission.md). Only the start changes: the root is the same
+    safeguarded iteration's.
+    """
+    if grid.shape[0] < 4:
+        return secant
+    first = jnp.clip(index - 1, 0, grid.shape[0] - 4)
+    xs = jax.lax.dynamic_slice(grid, (first,), (4,))
+    rs = jax.lax.dynamic_slice(values, (first,), (4,))
+    increasing = jnp.all(rs[1:] > rs[:-1])
+    guess = jnp.zeros_like(secant)
+    for j in range(4):
+        weight = jnp.ones_like(secant)
+        for m in range(4):
+            if m != j:
+                weight = weight * rs[m] / jnp.where(increasing, rs[m] - rs[j], 1.0)
+        guess = guess + weight * xs[j]
+    inside = increasing & (guess > grid[index]) & (guess < grid[index + 1])
+    return jnp.where(inside, guess, secant)
+
+
 def _scan_root(residual, grid: Array):
     """Smallest root of an (eventually) increasing residual on [grid[0], grid[-1]] (implicit derivative).
 
     Inside the `custom_root` solve (so never differentiated) the residual is evaluated on the
     grid; the first interval where it goes from < 0 to >= 0 brackets the root, which
-    `increasing_root` then solves from the secant guess. Returns (root, at_start, found,
+    `increasing_root` then solves from `_inverse_cubic_guess` (the secant where that is not
+    usable). Returns (root, at_start, found,
     converged): at_start where residual(grid[0]) >= 0 (root = grid[0]), found where some
     interval changes sign (else root = grid[-1]). Those two kinds of lane are not roots, so
     their derivative is zero (double `where`), not the implicit-function one.
@@ -158,12 +187,17 @@ def _scan_root(residual, grid: Array):
         index = jnp.argmax(crossing)
         lower, upper = grid[index], grid[index + 1]
         low_value, high_value = values[index], values[index + 1]
-        guess = lower - low_value * (upper - lower) / jnp.where(found, high_value - low_value, 1.0)
+        secant = lower - low_value * (upper - lower) / jnp.where(found, high_value - low_value, 1.0)
+        guess = _inverse_cubic_guess(grid, values, index, secant)
         upper = jnp.where(found, upper, lower)       # no bracket: an empty one, one solver step
         # The residual is dimensionless (pull over load, O(1)): at |residual| <= 64 eps it is at its
         # rounding level (quadrature sums), where Newton steps only bounce; accept the iterate there.
-        eps = jnp.finfo(jnp.result_type(guess)).eps
-        root, info = increasing_root(f, lower, upper, guess, check_upper=False, ftol=64 * eps)
+        # A Newton step below sqrt(eps) |x| leaves the next iterate exact to ~eps |x| (quadratic
+        # convergence): it is accepted without one more evaluation to confirm it (a bracket that
+        # bisection narrows to sqrt(eps) |x| ends the iteration too).
+        eps = float(jnp.finfo(jnp.result_type(guess)).eps)
+        root, info = increasing_root(f, lower, upper, guess, check_upper=False, ftol=64 * eps,
+                                     rtol=math.sqrt(eps))
         root = jnp.where(at_start, grid[0], jnp.where(found, root, grid[-1]))
         dtype = jnp.result_type(root)
         return root, jnp.stack([at_start.astype(dtype), found.astype(dtype), info.converged.astype(dtype)])
@@ -212,6 +246,19 @@ def _point(vehicle: Vehicle, soil: Soil, root: VehicleRoot, unknown):
     return load, slip, pull
 
 
+def scan_grid(root: VehicleRoot, dtype) -> Array:
+    """The `SCAN_POINTS` points of a root's bracket scan, from 0 to `root.upper`.
+
+    Slopes (gradeability): evenly spaced, alpha_k = upper k / (P - 1). Slips (operating slip):
+    quadratic, i_k = upper (k / (P - 1))^2, fine where drawbar pull rises steeply with slip
+    (spacing 0.0018 at i = 0, 0.081 at i = 0.95 for upper = 0.95, against 0.041 evenly), so that
+    the cubic start of the Newton iteration (`_inverse_cubic_guess`) is good at small operating
+    slips too.
+    """
+    t = jnp.linspace(0.0, 1.0, SCAN_POINTS, dtype=dtype)
+    return jnp.where(root.grade, t, t * t) * root.upper
+
+
 def solve_vehicle_root(wheel: Wheel, soil: Soil, vehicle: Vehicle, root: VehicleRoot, model: Model,
                        nodes: int = DEFAULT_NODES):
     """The smallest root of one `VehicleRoot` (scalar, traceable; vmap it over several).
@@ -231,8 +278,7 @@ def solve_vehicle_root(wheel: Wheel, soil: Soil, vehicle: Vehicle, root: Vehicle
         pull_delivered = traction_point(wheel, soil, load, slip, model, nodes).drawbar_pull
         return sign * (pull_delivered - pull) / jnp.where(root.grade, level, load)
 
-    grid = jnp.linspace(0.0, 1.0, SCAN_POINTS, dtype=jnp.result_type(level)) * root.upper
-    unknown, at_start, found, converged = _scan_root(residual, grid)
+    unknown, at_start, found, converged = _scan_root(residual, scan_grid(root, jnp.result_type(level)))
     start_flag = jnp.where(root.grade, st.LEVEL_GROUND_FAILS, st.NO_DRIVE_NEEDED)
     end_flag = jnp.where(root.grade, st.GRADE_LIMIT, st.STALLED)
     flags = _scan_flags(jnp.zeros((), jnp.int32), at_start, found, converged, start_flag, end_flag)

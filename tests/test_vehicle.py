@@ -138,3 +138,28 @@ def test_conditions_batch_under_vmap():
         single = op(WHEEL, SOIL, ROVER, fv.Condition(slope=float(slope)))   # the scalar kernel of the tests above
         assert float(batched.slip[k]) == pytest.approx(float(single.slip), rel=1e-12)
     assert np.all(np.diff(np.asarray(batched.slip)) > 0)          # steeper needs more slip
+
+
+def test_newton_start_is_the_zero_of_the_cubic_through_the_nearest_grid_values():
+    # x(R) a cubic: the inverse interpolation through four grid values gives its zero exactly.
+    residuals = jnp.linspace(-0.3, 0.5, 9)
+    inverse = lambda r: 0.2 + 0.5 * r + 0.3 * r**2 + 0.1 * r**3       # increasing on [-0.3, 0.5]
+    grid = inverse(residuals)
+    index = int(np.argmax(np.asarray(residuals)[1:] >= 0))               # bracket [grid[i], grid[i+1]]
+    secant = jnp.asarray(-1.0)
+    guess = fv._inverse_cubic_guess(grid, residuals, jnp.asarray(index), secant)
+    np.testing.assert_allclose(float(guess), 0.2, rtol=0, atol=1e-14)
+    # A window over which the residual does not increase: the secant start instead.
+    bumpy = residuals.at[index + 2].set(residuals[index + 1])
+    assert float(fv._inverse_cubic_guess(grid, bumpy, jnp.asarray(index), secant)) == -1.0
+
+
+def test_scan_grid_is_quadratic_in_slip_and_even_in_slope():
+    dtype = jnp.float64
+    slips = fv.VehicleRoot(grade=jnp.asarray(False), slope=jnp.zeros(()), tow=jnp.zeros(()),
+                           slip=jnp.zeros(()), upper=jnp.asarray(0.95))
+    grid = np.asarray(fv.scan_grid(slips, dtype))
+    t = np.linspace(0.0, 1.0, fv.SCAN_POINTS)
+    np.testing.assert_allclose(grid, 0.95 * t**2, rtol=1e-15)
+    slopes = np.asarray(fv.scan_grid(slips._replace(grade=jnp.asarray(True), upper=jnp.asarray(fv.MAX_SLOPE)), dtype))
+    np.testing.assert_allclose(slopes, fv.MAX_SLOPE * t, rtol=1e-15)

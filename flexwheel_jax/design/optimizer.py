@@ -629,13 +629,14 @@ def _optimize(problem, options, runner, bar, started, z0=None, per_lane=False):
 
 def _tractions_per_evaluation(problem: Problem) -> int:
     """Traction evaluations behind one design evaluation: one per slip; for a mission, per condition the
-    slip scan, about 4 root steps, the root and the slip-limit check, plus as many for gradeability;
-    times (1 + samples) for a robust problem (the nominal soil and every sample)."""
+    slip scan, about 2 root steps (from the cubic start of `vehicle._inverse_cubic_guess`), the root and
+    the slip-limit check, plus as many for gradeability; times (1 + samples) for a robust problem (the
+    nominal soil and every sample)."""
     samples = 0 if problem.uncertainty is None else problem.uncertainty.samples
     if problem.mission is None:
         return len(problem.slips) * (1 + samples)
     from ..vehicle import SCAN_POINTS
-    return (len(problem.mission.conditions) + 1) * (SCAN_POINTS + 6) * (1 + samples)
+    return (len(problem.mission.conditions) + 1) * (SCAN_POINTS + 4) * (1 + samples)
 
 
 def problem_design(problem: Problem, z) -> np.ndarray:
