@@ -54,14 +54,21 @@ def first_root(f, lo, hi, points):
     return None
 
 
-@pytest.mark.parametrize("name", list(MODELS))
-@pytest.mark.parametrize("slope_deg", [10.0, 20.0])
-def test_operating_slip_matches_an_independent_root_search(name, slope_deg):
-    condition = fv.Condition(slope=math.radians(slope_deg), tow=100.0)
+# (model, slope deg, tow N): operating slips from 0.05 to 0.58, where the slip scan's quadratic grid
+# (`vehicle.scan_grid`) is fine (small slips) and where it is coarser than an even one (0.066 apart).
+OPERATING_CASES = [(name, slope, 100.0) for name in MODELS for slope in (10.0, 20.0)] + [
+    ("wong_reece", 20.0, 200.0),      # slip 0.35, near the stall
+    ("flexible", 30.0, 8000.0),       # slip 0.58
+]
+
+
+@pytest.mark.parametrize("name, slope_deg, tow", OPERATING_CASES)
+def test_operating_slip_matches_an_independent_root_search(name, slope_deg, tow):
+    condition = fv.Condition(slope=math.radians(slope_deg), tow=tow)
     op = compiled("operating", name)(WHEEL, SOIL, ROVER, condition)
     assert int(op.status) == 0, st.describe(int(op.status))
     load = 10000.0 * 1.62 * math.cos(condition.slope) / 6
-    pull = (10000.0 * 1.62 * math.sin(condition.slope) + 100.0) / 6
+    pull = (10000.0 * 1.62 * math.sin(condition.slope) + tow) / 6
     assert float(op.load) == pytest.approx(load, rel=1e-14) and float(op.required_pull) == pytest.approx(pull, rel=1e-14)
     expected = first_root(lambda i: reference_drawbar_pull(name, WHEEL, load, i) - pull, 0.0, 0.95, 39)
     assert float(op.slip) == pytest.approx(expected, abs=1e-6)
