@@ -149,6 +149,10 @@ def _inverse_cubic_guess(grid: Array, values: Array, index, secant) -> Array:
     random designs of the default mission it leaves the Newton iteration at most two residual
     evaluations instead of five (docs/mission.md). Only the start changes: the root is the same
     safeguarded iteration's.
+
+    Args: grid (P,), the scan's points (the unknown's unit: - for a slip, rad for a slope);
+    values (P,), the dimensionless residual there; index, the bracket's lower grid index;
+    secant, the fallback start (the unknown's unit).
     """
     if grid.shape[0] < 4:
         return secant
@@ -247,7 +251,8 @@ def _point(vehicle: Vehicle, soil: Soil, root: VehicleRoot, unknown):
 
 
 def scan_grid(root: VehicleRoot, dtype) -> Array:
-    """The `SCAN_POINTS` points of a root's bracket scan, from 0 to `root.upper`.
+    """The `SCAN_POINTS` points of a root's bracket scan, from 0 to `root.upper` (rad for a slope,
+    - for a slip), in `dtype`.
 
     Slopes (gradeability): evenly spaced, alpha_k = upper k / (P - 1). Slips (operating slip):
     quadratic, i_k = upper (k / (P - 1))^2, fine where drawbar pull rises steeply with slip
