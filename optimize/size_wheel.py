@@ -46,7 +46,8 @@ def parse_args(argv=None):
     parser.add_argument("--no-plot", action="store_true", help="skip the figure")
     parser.add_argument("--starts", type=int, default=8, metavar="N", help="starting points solved at once (default 8)")
     parser.add_argument("--grid", type=int, metavar="N",
-                        help="figure grid points per axis (default 41; 21 for a robust problem)")
+                        help="figure grid points per axis (default 41; 21 for a robust problem, 11 for a robust "
+                             "mission: each grid design is a mission at every soil sample)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.add_argument("--pareto", action="store_true",
                         help="mission problems: trace the Pareto front ([pareto] of the file, else "
@@ -76,7 +77,7 @@ def main(argv=None) -> int:
         print("error: --starts must be >= 1", file=sys.stderr)
         return 2
     if args.grid is None:
-        args.grid = 21 if problem.uncertainty is not None else 41
+        args.grid = default_grid(problem)
     json_path = Path(args.json) if args.json else OUT / f"{problem.name}.json"
     plot_path = None if args.no_plot else (Path(args.plot) if args.plot else OUT / f"{problem.name}.png")
     front_wanted = problem.mission is not None and (args.pareto or problem.pareto is not None)
@@ -118,7 +119,7 @@ def main(argv=None) -> int:
     plot_seconds = 0.0
     if plot_path is not None:
         started = time.perf_counter()
-        draw(problem, result, plot_path, grid=args.grid, options=options)
+        draw(problem, result, plot_path, grid=args.grid, options=options, progress=not args.quiet)
         print(f"wrote {plot_path}")
         if result.robust_samples is not None:
             from flexwheel_jax.plotting import robust_figure
@@ -166,8 +167,18 @@ def _add_to_json(path: Path, **entries) -> None:
     path.write_text(json.dumps(payload, indent=2, allow_nan=False) + "\n")
 
 
-def draw(problem, result, path: Path, grid: int = 41, options=None) -> None:
-    """Objective over two design variables (diameter-width when both are free) at the optimum's third."""
+def default_grid(problem) -> int:
+    """Figure grid points per axis: 41; 21 for a robust problem (every grid design at every soil
+    sample); 11 for a robust mission (each of those a mission: 0.48 s per design on 2 cores for
+    the default one's 513 soils, so about 1 min for 11 x 11 against 3.5 min for 21 x 21)."""
+    if problem.uncertainty is None:
+        return 41
+    return 11 if problem.mission is not None else 21
+
+
+def draw(problem, result, path: Path, grid: int = 41, options=None, progress: bool = False) -> None:
+    """Objective over two design variables (diameter-width when both are free) at the optimum's third.
+    `progress`: a bar over the grid's evaluations (plain lines when stderr is not a terminal)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -186,7 +197,7 @@ def draw(problem, result, path: Path, grid: int = 41, options=None) -> None:
     A, Bm = np.meshgrid(axis_i, axis_j, indexing="ij")
     designs = np.broadcast_to(best, A.shape + (3,)).copy()
     designs[..., i], designs[..., j] = A, Bm
-    ev = fwd.evaluate_designs(problem, designs, options)
+    ev = fwd.evaluate_designs(problem, designs, options, progress=progress)
 
     units = {"diameter": "m", "width": "m", "lam": "-"}
     fig, ax = plt.subplots(figsize=(7.5, 5.8), constrained_layout=True)

@@ -428,3 +428,30 @@ def test_size_wheel_script_bad_file(tmp_path):
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr
     assert str(bad) in proc.stderr and "'mass'" in proc.stderr
+
+
+def test_evaluate_designs_reports_progress_in_plain_lines_off_a_terminal(capsys):
+    problem = fwd.load_problem(MAIN_PROBLEM)
+    designs = np.array([[0.9, 0.3, 0.7], [1.0, 0.35, 0.8], [1.1, 0.4, 0.9]] * 4)   # 12 designs, 2 batches of 8
+    quiet = fwd.evaluate_designs(problem, designs, OPTIONS)
+    capsys.readouterr()
+    shown = fwd.evaluate_designs(problem, designs, OPTIONS, progress=True)
+    err = capsys.readouterr().err
+    assert err.splitlines() == ["evaluating 12 designs: started", "evaluating 12 designs: done at batch 2 of 2"]
+    assert "\r" not in err
+    for key, value in quiet.items():
+        np.testing.assert_array_equal(shown[key], value, err_msg=key)
+
+
+def test_size_wheel_figure_grid_defaults_by_problem_kind():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("size_wheel_script", SCRIPT)
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)                 # no side effects: main() runs only as __main__
+    problems = ROOT / "optimize" / "problems"
+    grids = {name: script.default_grid(fwd.load_problem(problems / f"{name}.toml"))
+             for name in ("pressurized_rover", "pressurized_rover_robust", "pressurized_rover_mission",
+                          "pressurized_rover_mission_robust")}
+    assert grids == {"pressurized_rover": 41, "pressurized_rover_robust": 21, "pressurized_rover_mission": 41,
+                     "pressurized_rover_mission_robust": 11}

@@ -382,7 +382,8 @@ def warm_up(problem: Problem, options: Optional[Options] = None) -> float:
     return time.perf_counter() - started
 
 
-def evaluate_designs(problem: Problem, designs, options: Optional[Options] = None) -> dict[str, np.ndarray]:
+def evaluate_designs(problem: Problem, designs, options: Optional[Options] = None,
+                     progress: bool = False) -> dict[str, np.ndarray]:
     """Evaluate many designs with the optimiser's compiled kernel (no extra compilation).
 
     Batches of `lanes` designs (the padded number of starts) go through the kernel with
@@ -393,6 +394,9 @@ def evaluate_designs(problem: Problem, designs, options: Optional[Options] = Non
         problem: the design problem (soil, load, slips, limits, mass model).
         designs: array (..., 3) of (D m, B m, lam -).
         options: only `starts` (the batch size) and `nodes` matter.
+        progress: True for a tqdm bar over the batches on stderr (two plain lines when stderr
+            is not a terminal), for grids that take long (a robust problem's designs each run
+            at every soil sample).
 
     Returns:
         numpy arrays of shape (...): objective, drawbar_pull, drawbar_pull_coefficient,
@@ -409,7 +413,11 @@ def evaluate_designs(problem: Problem, designs, options: Optional[Options] = Non
     lanes, count = runner.lanes, flat.shape[0]
     every = np.ones(lanes, bool)
     F_parts, q_parts = [], []
-    for start in range(0, count, lanes):
+    batches = range(0, count, lanes)
+    if progress:
+        from ..sensitivity import progress_bar
+        batches = progress_bar(batches, desc=f"evaluating {count} designs", unit=" batch", leave=False)
+    for start in batches:
         v = np.zeros((lanes, 3))
         chunk = v_all[start:start + lanes]
         v[: len(chunk)] = chunk
