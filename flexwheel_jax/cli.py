@@ -122,14 +122,17 @@ def predict(args) -> int:
     slips = jnp.asarray(args.slip)
     wheel = fw.Wheel(diameter=args.diameter, width=args.width, lam=args.lam,
                      lug_height=args.lug_height, rebound=args.rebound)
-    out = []
     try:
-        for title, model in _models(args):
+        models = _models(args)
+        for _, model in models:
             fw.validate_inputs(wheel, soil, args.load, slips, model)
-            out.append((title, model, fw.traction(wheel, soil, args.load, slips, model=model, check=False)))
     except ValueError as error:
         print(f"flexwheel: error: {error}", file=sys.stderr)
         return 2
+    for _, model in models:             # every table's kernel loads in the background, side by side
+        fw.prefetch_traction(wheel, soil, args.load, slips, model=model)
+    out = [(title, model, fw.traction(wheel, soil, args.load, slips, model=model, check=False))
+           for title, model in models]
     if args.json:
         payload = {
             "inputs": {k: v for k, v in vars(args).items() if k not in ("command", "json")},

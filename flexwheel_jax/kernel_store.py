@@ -13,6 +13,11 @@ jaxlib and optax versions, the x64 and dtype-promotion settings, and a hash of t
 files. Any change to the library therefore writes new entries; old ones are never read
 again, and deleting the directory is always safe.
 
+`StoredJit.prefetch(*args)` loads (or exports and compiles) the entry for the arguments' shapes
+in a background thread, while the caller goes on: XLA releases the GIL while it deserializes
+or compiles, so a process that knows its next kernels loads them on both cores (a warm
+`flexwheel predict` loads its four model families' kernels two at a time).
+
 The store is on only after `enable(path)`, which `cache.enable_compilation_cache()` calls
 (the scripts and the command line, never the library on import). Off, or under a trace
 (inside `jit`/`vmap`/`grad`), a `StoredJit` is the plain `jax.jit` of its function; the
@@ -26,6 +31,7 @@ import os
 import pickle
 import tempfile
 import warnings
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from typing import Callable, Hashable
 
@@ -37,6 +43,7 @@ __all__ = ["StoredJit", "enable", "disable", "directory"]
 
 _DIRECTORY: Path | None = None
 _SOURCE_HASH: str | None = None
+_LOADER: ThreadPoolExecutor | None = None
 _typeof = getattr(jax, "typeof", None) or jax.core.get_aval      # jax.typeof from jax 0.4.36 on
 
 
@@ -110,10 +117,33 @@ class StoredJit:
             return self.jitted(*args)
         avals = tuple(_typeof(leaf) for leaf in leaves)
         signature = (in_tree, avals)            # this process's calls: no disk key, no file access
-        if signature not in self._calls:
-            self._calls[signature] = self._load_or_export(in_tree, avals)
-        out_tree, call = self._calls[signature]
+        entry = self._calls.get(signature)
+        if entry is None:
+            entry = self._load_or_export(in_tree, avals)
+        elif isinstance(entry, Future):         # prefetched: wait for it (its error, if any, raises here)
+            entry = entry.result()
+        self._calls[signature] = entry
+        out_tree, call = entry
         return jax.tree_util.tree_unflatten(out_tree, call(*leaves))
+
+    def prefetch(self, *args) -> None:
+        """Load (or export and compile) the kernel for `args`' signature in a background thread.
+
+        Args:
+            *args: arguments of the shapes, dtypes and tree structure of a later call (their
+                values do not matter).
+
+        The later call waits for the load instead of doing it. Nothing happens when the store
+        is off, under a trace, or for a signature this object has already loaded or prefetched.
+        """
+        if _DIRECTORY is None:
+            return
+        leaves, in_tree = jax.tree_util.tree_flatten(args)
+        if any(isinstance(leaf, jax.core.Tracer) for leaf in leaves):
+            return
+        signature = (in_tree, tuple(_typeof(leaf) for leaf in leaves))
+        if signature not in self._calls:
+            self._calls[signature] = _loader().submit(self._load_or_export, *signature)
 
     def _key(self, in_tree, avals) -> str:
         """The entry's name on disk (module docstring: what it holds)."""
@@ -132,16 +162,27 @@ class StoredJit:
 
     def _load_or_export(self, in_tree, avals) -> tuple:
         path = _DIRECTORY / f"{self.name}-{self._key(in_tree, avals)}.exported"
+        specs = [jax.ShapeDtypeStruct(a.shape, a.dtype, weak_type=bool(getattr(a, "weak_type", False)))
+                 for a in avals]
         entry = _read(path)
         if entry is None:
             box: dict = {}
-            specs = [jax.ShapeDtypeStruct(a.shape, a.dtype, weak_type=bool(getattr(a, "weak_type", False)))
-                     for a in avals]
             exported = jax.export.export(jax.jit(self._flat(in_tree, box)))(*specs)
             entry = (box["out_tree"], exported)
             _write(path, box["out_tree"], exported)
         out_tree, exported = entry
-        return out_tree, jax.jit(exported.call)
+        # Compiled here (the compilation cache's executable, when it has it), not at the first call,
+        # so that a prefetch does the whole load in its thread.
+        return out_tree, jax.jit(exported.call).lower(*specs).compile()
+
+
+def _loader() -> ThreadPoolExecutor:
+    """The background threads of `StoredJit.prefetch` (two: XLA's loads and compilations release
+    the GIL, and the machines this targets have two or more cores)."""
+    global _LOADER
+    if _LOADER is None:
+        _LOADER = ThreadPoolExecutor(max_workers=2, thread_name_prefix="kernel-store")
+    return _LOADER
 
 
 def _read(path: Path):

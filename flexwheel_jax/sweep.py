@@ -43,8 +43,9 @@ body to compile. The working memory is therefore bounded independently of the gr
         ~0.7 MB + 1.4 kB * chunk_size + 250 B * (geometries in the device's block)
         (2.6 MB for the 64^3 slip x width x diameter grid at the default chunk_size;
         12.6 MB at chunk_size = 8192; the equilibrium model stays at ~2 MB)
-    plus the outputs: 13 arrays, 100 B per point on the devices, copied once to the host
-        (another 100 B per point): 26 MB each for 64^3 points.
+    plus the outputs: 13 arrays, 100 B per point on the devices, arranged there into the
+        requested axis order (another 100 B per point, `_grid`) and copied once to the host
+        (100 B per point): 26 MB each for 64^3 points; with k gradients (k + 1) times that.
 
 Validity: `sweep` validates its inputs eagerly: a name that is not a Wheel/Soil field,
 `load` or `slip`, an axis that is not a non-empty 1-D array, or (with `check=True`, the
@@ -418,11 +419,33 @@ def _floats_of(result: Traction) -> dict:
 
 
 @functools.lru_cache(maxsize=64)
-def _compiled(plan: _Plan, mesh: Mesh):
-    """The jitted, sharded evaluation for one plan (cached: one compile per plan)."""
+def _compiled(plan: _Plan, mesh: Mesh, slip_axis: int | None = None, arranged: bool = False):
+    """The jitted, sharded evaluation for one plan (cached: one compile per plan).
+
+    arranged=False: the flat, padded outputs, sharded by point. arranged=True: the outputs as
+    grids in the requested axis order (`_grid`), `slip_axis` the slip axis's place in it (None:
+    slip fixed), the sharding left to XLA.
+    """
     block = jax.shard_map(functools.partial(_device_block, plan), mesh=mesh,
                           in_specs=(P(), P(), P()), out_specs=P(_MESH_AXIS), check_vma=False)
-    return jax.jit(block, out_shardings=NamedSharding(mesh, P(_MESH_AXIS)))
+    if not arranged:
+        return jax.jit(block, out_shardings=NamedSharding(mesh, P(_MESH_AXIS)))
+    return jax.jit(lambda *args: jax.tree_util.tree_map(lambda x: _grid(plan, slip_axis, x), block(*args)))
+
+
+def _grid(plan: _Plan, slip_axis: int | None, x):
+    """A flat output (padded points,) or tangent (padded points, k) as the grid of the requested
+    axis order, (*shape) or (k, *shape).
+
+    Done by XLA inside the sweep's kernel rather than by NumPy on the host: its transpose of
+    the 13 outputs of the 64^3 benchmark grid (slip first) takes ~14 ms against ~30 ms for
+    NumPy's strided copy of the host arrays, plus ~7 ms against 6-24 ms for the transfer.
+    """
+    grid = x[: plan.point_count].reshape(plan.geometry_shape + (plan.slip_count,) + x.shape[1:])
+    if x.ndim == 2:                                   # tangents: the k inputs first
+        grid = jnp.moveaxis(grid, -1, 0)
+    lead = x.ndim - 1
+    return grid[..., 0] if slip_axis is None else jnp.moveaxis(grid, -1, lead + slip_axis)
 
 
 @functools.lru_cache(maxsize=8)
@@ -591,10 +614,11 @@ def _prepare(wheel: Wheel, soil: Soil, load, axes: dict, model: Model, nodes: in
     return _Prepared(plan=plan, mesh=mesh, args=args, swept=swept, fixed=fixed)
 
 
-def _run(prepared: _Prepared):
+def _run(prepared: _Prepared, slip_axis: int | None = None, arranged: bool = False):
     """The flat, padded device outputs (leaves of shape (devices * per_device, ...), sharded): a
-    `Traction`, or (Traction, {quantity: (points, k)}) with gradients."""
-    return _compiled(prepared.plan, prepared.mesh)(*prepared.args)
+    `Traction`, or (Traction, {quantity: (points, k)}) with gradients. arranged=True: the grids
+    instead, (*shape) and (k, *shape) (`_grid`)."""
+    return _compiled(prepared.plan, prepared.mesh, slip_axis, arranged)(*prepared.args)
 
 
 class SingleDeviceWarning(UserWarning):
@@ -667,19 +691,11 @@ def sweep(wheel: Wheel, soil: Soil, load: ArrayLike | None = None, /, *,
     if hint is not None and not _warned_single_device:
         _warned_single_device = True                 # once per process
         warnings.warn(hint, SingleDeviceWarning, stacklevel=2)
-    flat = _run(prepared)
-    internal_shape = plan.geometry_shape + (plan.slip_count,)
     slip_axis = list(swept).index("slip") if "slip" in swept else None
-
-    def to_grid(x):
-        grid = _to_host(x)[: plan.point_count].reshape(internal_shape)
-        return grid[..., 0] if slip_axis is None else np.ascontiguousarray(np.moveaxis(grid, -1, slip_axis))
-
+    grids = jax.tree_util.tree_map(_to_host, _run(prepared, slip_axis, arranged=True))
     grads = {}
     if plan.gradients:
-        flat, tangents = flat
-        for quantity, values in tangents.items():
-            host = _to_host(values)
-            grads[quantity] = {name: to_grid(host[:, j]) for j, name in enumerate(plan.gradients)}
-    return Sweep(traction=jax.tree_util.tree_map(to_grid, flat), axes=swept, fixed=prepared.fixed,
+        grids, tangents = grids
+        grads = {quantity: dict(zip(plan.gradients, values)) for quantity, values in tangents.items()}
+    return Sweep(traction=grids, axes=swept, fixed=prepared.fixed,
                  model=plan.model, device_count=prepared.mesh.size, gradients=grads)

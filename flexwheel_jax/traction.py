@@ -48,6 +48,7 @@ __all__ = [
     "equilibrium_flags",
     "traction_point",
     "traction",
+    "prefetch_traction",
     "traction_from_static",
     "lyasko_sinkage",
     "bulldozing_resistance",
@@ -398,14 +399,15 @@ def _padded_size(size: int) -> int:
     return max(_SMALLEST_BATCH, 1 << (size - 1).bit_length())
 
 
-def _small_batch_map(kernel, args: tuple):
-    """`kernel(*args)` of a small eager call (at most `SMALL_BATCH` points) on a padded batch.
+def _small_batch(args: tuple):
+    """(padded arguments, shape) of a small eager call (at most `SMALL_BATCH` points), or None
+    for larger or empty calls.
 
     Every leaf is cast to the one float dtype `canonicalize` casts to, broadcast to the call's
     shape, flattened and padded (with copies of the first point, whose results are dropped) to
     `_padded_size` points. The compiled kernel then depends on the model's options and the padded
     size only: calls with other shapes, or with other leaves batched, reuse it instead of
-    compiling their own. Returns None for larger or empty calls.
+    compiling their own.
     """
     leaves, treedef = jax.tree_util.tree_flatten(args)
     dtype = np.dtype(_common_float_dtype(leaves))   # the one float dtype `canonicalize` casts to
@@ -417,8 +419,37 @@ def _small_batch_map(kernel, args: tuple):
     padded = _padded_size(size)
     flat = [np.broadcast_to(leaf, shape).reshape(size) for leaf in leaves]
     flat = [np.concatenate([leaf, np.repeat(leaf[:1], padded - size)]) for leaf in flat]
-    out = jax.device_get(kernel(*jax.tree_util.tree_unflatten(treedef, flat)))
+    return jax.tree_util.tree_unflatten(treedef, flat), shape
+
+
+def _small_batch_map(kernel, args: tuple):
+    """`kernel(*args)` of a small eager call on its padded batch (`_small_batch`); None for
+    larger or empty calls."""
+    batch = _small_batch(args)
+    if batch is None:
+        return None
+    padded, shape = batch
+    size = math.prod(shape)
+    out = jax.device_get(kernel(*padded))
     return jax.tree_util.tree_map(lambda x: jnp.asarray(x[:size].reshape(shape + x.shape[1:])), out)
+
+
+def prefetch_traction(wheel: Wheel, soil: Soil, load: ArrayLike, slip: ArrayLike, *,
+                      model: Model | None = None, nodes: int = DEFAULT_NODES) -> None:
+    """Start loading, in a background thread, the compiled kernel that `traction` with arguments
+    of these shapes will run, so that a process loads the kernels it will need side by side.
+
+    Args: as `traction` (their values do not matter, only their shapes, dtypes and the model's
+    choices). Returns None. Nothing happens when the kernel store is off (the library on import;
+    the scripts and the command line turn it on), or for calls of more than `SMALL_BATCH` points.
+    A warm `flexwheel predict` (four model families) loads its kernels 0.3-0.5 s sooner
+    (docs/performance.md, "Warm runs").
+    """
+    model = as_model(model)
+    args = (wheel, soil, load, slip, model)
+    batch = _small_batch(args) if is_concrete(*args) else None
+    if batch is not None:
+        _traction_map(nodes).prefetch(*batch[0])
 
 
 def traction(wheel: Wheel, soil: Soil, load: ArrayLike, slip: ArrayLike, *,

@@ -97,6 +97,8 @@ def main(argv=None) -> int:
     print(problem.describe())
     print()
 
+    if problem.mission is None:
+        fwd.prefetch_model_spread(problem)      # its kernels load in the background, beside the optimiser's
     compile_seconds = fwd.warm_up(problem, options)
     print(f"compiled the optimiser in {compile_seconds:.1f} s", flush=True)
     started = time.perf_counter()

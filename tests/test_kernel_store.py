@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import dataclasses
 import sys
+import threading
+from concurrent.futures import Future
 
 import jax
 import jax.numpy as jnp
@@ -104,3 +106,77 @@ def test_traction_through_the_store_equals_the_plain_kernel(store, monkeypatch):
         np.testing.assert_array_equal(getattr(stored, name), getattr(plain, name))
         # the padded batch of a small call changes nothing but the rounding of the vectorised code
         np.testing.assert_allclose(getattr(stored, name), getattr(pointwise, name), rtol=1e-13, atol=0)
+
+
+def test_a_prefetched_kernel_loads_in_the_background_and_the_call_uses_it(store):
+    x = jnp.linspace(0.0, 1.0, 4)
+    kernel_store.StoredJit(_counting([]), "pair")(Pair(jnp.asarray(3.0)), x)       # the entry on disk
+    traced, threads = [], []
+
+    def fn(pair, x):
+        threads.append(threading.current_thread().name)
+        return _counting(traced)(pair, x)
+
+    stored = kernel_store.StoredJit(fn, "pair")
+    stored.prefetch(Pair(jnp.asarray(-1.0)), jnp.zeros(4))        # values do not matter, shapes do
+    (pending,) = stored._calls.values()
+    assert isinstance(pending, Future)
+    out_tree, compiled = pending.result(timeout=120)
+    assert traced == [] and threads == []                          # read from disk, not traced
+    out = stored(Pair(jnp.asarray(3.0)), x)
+    assert not isinstance(next(iter(stored._calls.values())), Future)
+    np.testing.assert_array_equal(out["value"], 3.0 * x ** 2)
+
+
+def test_a_prefetch_exports_a_missing_entry_off_the_main_thread(store):
+    threads = []
+
+    def fn(pair, x):
+        threads.append(threading.current_thread().name)
+        return {"value": pair.scale * x ** pair.power}
+
+    stored = kernel_store.StoredJit(fn, "pair")
+    stored.prefetch(Pair(jnp.asarray(2.0)), jnp.ones(3))
+    stored.prefetch(Pair(jnp.asarray(5.0)), jnp.ones(3))         # the same signature: nothing more
+    out = stored(Pair(jnp.asarray(2.0)), 3.0 * jnp.ones(3))
+    np.testing.assert_allclose(out["value"], 18.0)
+    assert len(threads) == 1 and threads[0].startswith("kernel-store")
+    assert len(list(store.iterdir())) == 1
+
+
+def test_a_failed_prefetch_raises_at_the_call(store):
+    def fn(pair, x):
+        raise RuntimeError("broken kernel")
+
+    stored = kernel_store.StoredJit(fn, "broken")
+    stored.prefetch(Pair(jnp.asarray(2.0)), jnp.ones(3))
+    with pytest.raises(RuntimeError, match="broken kernel"):
+        stored(Pair(jnp.asarray(2.0)), jnp.ones(3))
+
+
+def test_off_or_under_a_trace_a_prefetch_does_nothing(store):
+    stored = kernel_store.StoredJit(_counting([]), "pair")
+    jax.jit(lambda s: stored.prefetch(Pair(s), jnp.ones(2)) or s)(jnp.asarray(1.0))
+    assert stored._calls == {}
+    kernel_store.disable()
+    stored.prefetch(Pair(jnp.asarray(2.0)), jnp.ones(2))
+    assert stored._calls == {}
+
+
+def test_prefetched_traction_equals_the_plain_call(store, monkeypatch):
+    """`fw.prefetch_traction` loads the kernel a later `fw.traction` of the same shapes runs."""
+    module = sys.modules["flexwheel_jax.traction"]
+    monkeypatch.setattr(module, "_TRACTION_MAPS", {})
+    wheel = fw.Wheel(diameter=1.0, width=0.3, lam=0.75)
+    slips = np.array([0.1, 0.3, 0.5])
+    fw.prefetch_traction(wheel.replace(width=0.4), fw.JLU_M1, 2500.0, np.zeros(3), model=fw.Model(contact="rigid"))
+    (kernel,) = module._TRACTION_MAPS.values()
+    (pending,) = kernel._calls.values()
+    assert isinstance(pending, Future)
+    stored = fw.traction(wheel, fw.JLU_M1, 3000.0, slips, model=fw.Model(contact="rigid"))
+    assert len(kernel._calls) == 1                                 # the call used the prefetched entry
+    monkeypatch.setattr(module, "_TRACTION_MAPS", {})
+    kernel_store.disable()
+    plain = fw.traction(wheel, fw.JLU_M1, 3000.0, slips, model=fw.Model(contact="rigid"))
+    for name in ("drawbar_pull", "torque", "sinkage", "status"):
+        np.testing.assert_array_equal(getattr(stored, name), getattr(plain, name))

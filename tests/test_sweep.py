@@ -61,6 +61,7 @@ def test_shape_axes_and_fields(grid_result):
     for name in TRACTION_FIELDS:
         assert getattr(grid_result, name).shape == (4, 3, 3)
         assert getattr(grid_result, name) is getattr(grid_result.traction, name)
+        assert getattr(grid_result, name).flags["C_CONTIGUOUS"]          # arranged on the devices
     assert grid_result.drawbar_pull.dtype == np.float64
     assert grid_result.fixed["load"] == LOAD and grid_result.fixed["lam"] == 0.75
     assert grid_result.valid.all()
@@ -83,6 +84,7 @@ def test_axis_order_follows_keywords(grid_result, reordered_chunked):
     assert reordered_chunked.axis_names == ("diameter", "slip", "width")
     assert reordered_chunked.shape == (3, 4, 3)
     assert reordered_chunked.axis("slip") == 1
+    assert reordered_chunked.torque.flags["C_CONTIGUOUS"]
     for name in ("diameter", "slip", "width"):
         np.testing.assert_array_equal(reordered_chunked.axes[name], GRID[name])
     np.testing.assert_allclose(reordered_chunked.sinkage, np.transpose(grid_result.sinkage, (2, 0, 1)),
@@ -303,6 +305,7 @@ def test_gradient_sweep_matches_the_pointwise_jacobian(name):
     result = sweep(wheel, fw.JLU_M1, 3000.0, model=model, gradients=names, **grid)
     assert set(result.gradients) == set(TRACTION_FIELDS) - {"status"}
     assert all(result.gradients["torque"][n].shape == result.shape for n in names)
+    assert all(result.gradients["drawbar_pull"][n].flags["C_CONTIGUOUS"] for n in names)
     jacobian = jacobian_fn(model)
     for index in [(0, 0, 0), (1, 1, 1), (0, 1, 0)]:
         point = {**params, **{axis: jax.numpy.asarray(values[i])

@@ -25,7 +25,7 @@ from .problem import (CHANCE_LIMITS, DISPLAY_UNITS, MISSION_CHANCE_LIMITS, LIMIT
 from .uncertainty import Uncertainty, draw_samples, read_uncertainty, verification_samples
 from .verification import nominal_problem, sample_outputs, verify
 from .report import DesignResult
-from .spread import SPREAD_MODELS, model_spread, spread_table
+from .spread import SPREAD_MODELS, model_spread, prefetch_model_spread, spread_table
 
 __all__ = [
     "CHANCE_LIMITS",
@@ -67,6 +67,7 @@ __all__ = [
     "evaluate_values",
     "load_problem",
     "model_spread",
+    "prefetch_model_spread",
     "optimize",
     "problem_from_dict",
     "spread_table",

@@ -12,10 +12,10 @@ from __future__ import annotations
 import numpy as np
 
 from ..model import Model
-from ..traction import traction
+from ..traction import prefetch_traction, traction
 from .problem import Problem
 
-__all__ = ["SPREAD_MODELS", "model_spread", "spread_table"]
+__all__ = ["SPREAD_MODELS", "model_spread", "prefetch_model_spread", "spread_table"]
 
 #: The families a design is re-evaluated under, by label.
 SPREAD_MODELS: dict[str, Model] = {
@@ -35,14 +35,11 @@ def model_spread(problem: Problem, design, models: dict[str, Model] | None = Non
     are then None). The problem's own model comes first, labelled "(problem)"; a family equal
     to it is not evaluated twice.
     """
-    models = dict(SPREAD_MODELS if models is None else models)
-    rows = [("(problem) " + problem.model.label, problem.model)]
-    rows += [(label, model) for label, model in models.items() if model != problem.model]
     diameter, width, lam = (float(v) for v in design)
     wheel = problem.wheel.replace(diameter=diameter, width=width, lam=lam)
     slips = np.asarray(problem.slips, float)
     out = []
-    for label, model in rows:
+    for label, model in _rows(problem, models):
         tr = traction(wheel, problem.soil, problem.load, slips, model=model, check=False)
         valid = bool(np.all(np.asarray(tr.status) == 0))
         pick = lambda x, reduce: float(reduce(np.asarray(x))) if valid else None
@@ -50,6 +47,22 @@ def model_spread(problem: Problem, design, models: dict[str, Model] | None = Non
                         drawbar_pull=pick(tr.drawbar_pull, np.mean), sinkage=pick(tr.sinkage, np.max),
                         torque=pick(tr.torque, np.max), bulldozing_resistance=pick(tr.bulldozing_resistance, np.mean)))
     return out
+
+
+def prefetch_model_spread(problem: Problem, models: dict[str, Model] | None = None) -> None:
+    """Start loading the compiled kernels `model_spread(problem, ...)` will run, in the background
+    (`prefetch_traction`), so that they load while the optimiser's kernel does. Nothing happens
+    when the kernel store is off."""
+    slips = np.asarray(problem.slips, float)
+    for _, model in _rows(problem, models):
+        prefetch_traction(problem.wheel, problem.soil, problem.load, slips, model=model)
+
+
+def _rows(problem: Problem, models: dict[str, Model] | None) -> list[tuple[str, Model]]:
+    """(label, model) of the spread: the problem's own model first, then every other family."""
+    models = dict(SPREAD_MODELS if models is None else models)
+    rows = [("(problem) " + problem.model.label, problem.model)]
+    return rows + [(label, model) for label, model in models.items() if model != problem.model]
 
 
 def spread_table(rows: list[dict]) -> str:
