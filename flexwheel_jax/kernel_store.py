@@ -26,10 +26,12 @@ numbers are the same either way (the same StableHLO, compiled by the same XLA).
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import os
 import pickle
 import tempfile
+import threading
 import warnings
 from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
@@ -142,8 +144,18 @@ class StoredJit:
         if any(isinstance(leaf, jax.core.Tracer) for leaf in leaves):
             return
         signature = (in_tree, tuple(_typeof(leaf) for leaf in leaves))
-        if signature not in self._calls:
-            self._calls[signature] = _loader().submit(self._load_or_export, *signature)
+        if signature in self._calls:
+            return
+        # The thread sees JAX's global settings, not this thread's `with` contexts: the entry's
+        # key is made here, and the thread traces (when it exports) under this thread's settings.
+        path = self._path(*signature)
+        x64, promotion = jax.config.jax_enable_x64, jax.config.jax_numpy_dtype_promotion
+
+        def load():
+            with _enable_x64(x64), jax.numpy_dtype_promotion(promotion):
+                return self._load_or_export(*signature, path=path)
+
+        self._calls[signature] = _loader().submit(load)
 
     def _key(self, in_tree, avals) -> str:
         """The entry's name on disk (module docstring: what it holds)."""
@@ -160,8 +172,11 @@ class StoredJit:
             return out_leaves
         return flat
 
-    def _load_or_export(self, in_tree, avals) -> tuple:
-        path = _DIRECTORY / f"{self.name}-{self._key(in_tree, avals)}.exported"
+    def _path(self, in_tree, avals) -> Path:
+        return _DIRECTORY / f"{self.name}-{self._key(in_tree, avals)}.exported"
+
+    def _load_or_export(self, in_tree, avals, path: Path | None = None) -> tuple:
+        path = path or self._path(in_tree, avals)
         specs = [jax.ShapeDtypeStruct(a.shape, a.dtype, weak_type=bool(getattr(a, "weak_type", False)))
                  for a in avals]
         entry = _read(path)
@@ -176,12 +191,26 @@ class StoredJit:
         return out_tree, jax.jit(exported.call).lower(*specs).compile()
 
 
+def _enable_x64(value: bool):
+    """`jax.enable_x64(value)` (a context manager; `jax.experimental.enable_x64` before jax 0.7)."""
+    context = getattr(jax, "enable_x64", None)
+    if context is None:
+        from jax.experimental import enable_x64 as context
+    return context(value)
+
+
 def _loader() -> ThreadPoolExecutor:
     """The background threads of `StoredJit.prefetch` (two: XLA's loads and compilations release
     the GIL, and the machines this targets have two or more cores)."""
     global _LOADER
     if _LOADER is None:
         _LOADER = ThreadPoolExecutor(max_workers=2, thread_name_prefix="kernel-store")
+        # At exit, drop the prefetches not yet started (a process that stops early, or is
+        # interrupted, waits only for the ones running). Registered after the executor's own
+        # hook, so it runs before that hook joins the threads.
+        register = getattr(threading, "_register_atexit", None)
+        if register is not None:
+            register(functools.partial(_LOADER.shutdown, wait=False, cancel_futures=True))
     return _LOADER
 
 

@@ -180,3 +180,25 @@ def test_prefetched_traction_equals_the_plain_call(store, monkeypatch):
     plain = fw.traction(wheel, fw.JLU_M1, 3000.0, slips, model=fw.Model(contact="rigid"))
     for name in ("drawbar_pull", "torque", "sinkage", "status"):
         np.testing.assert_array_equal(getattr(stored, name), getattr(plain, name))
+
+
+def test_a_prefetch_keeps_the_callers_precision_context(store):
+    """The background thread sees JAX's global settings; a prefetch made inside `jax.enable_x64(False)`
+    still traces in float32 and writes the entry the same call would read without a prefetch."""
+    assert jax.config.jax_enable_x64                              # the suite runs in float64
+    seen = []
+
+    def fn(pair, x):
+        seen.append(bool(jax.config.jax_enable_x64))
+        return {"value": pair.scale * x ** pair.power}
+
+    with jax.enable_x64(False):
+        stored = kernel_store.StoredJit(fn, "pair")
+        args = (Pair(jnp.asarray(2.0)), jnp.arange(3.0))
+        stored.prefetch(*args)
+        out = stored(*args)
+        assert out["value"].dtype == jnp.float32 and seen == [False]
+        again = []
+        kernel_store.StoredJit(lambda p, x: again.append(1) or fn(p, x), "pair")(*args)
+        assert again == []                                         # read from the prefetch's entry
+    np.testing.assert_allclose(out["value"], [0.0, 2.0, 8.0])
