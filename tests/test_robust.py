@@ -242,6 +242,25 @@ def test_verification_matches_a_plain_monte_carlo_loop():
     assert result.robust_samples["robust"]["sinkage"].shape == (4096,)
 
 
+def test_warm_up_loads_the_nominal_and_verification_kernels_in_the_background(monkeypatch):
+    """A robust warm-up starts the nominal problem's and the verification's kernels loading (in the
+    background, `StoredJit.prefetch`) before it compiles or loads its own."""
+    from flexwheel_jax import kernel_store
+
+    solved()
+    prefetched, prefetch = [], kernel_store.StoredJit.prefetch
+
+    def recording(self, *args):
+        prefetched.append(self.name)
+        return prefetch(self, *args)
+
+    monkeypatch.setattr(kernel_store.StoredJit, "prefetch", recording)
+    fwd.warm_up(problem(), OPTIONS)
+    assert sorted(prefetched) == ["optimizer", "verification"]
+    fwd.warm_up(problem(), dataclasses.replace(OPTIONS, verify=False))
+    assert len(prefetched) == 2
+
+
 def test_size_wheel_script_robust(tmp_path):
     """The script on the robust problem: table, JSON with the comparison, and the distributions figure."""
     solved()       # compiles the kernels first: the script loads them from the run's compilation cache

@@ -64,7 +64,7 @@ from .problem import (CHANCE_LOWER, LIMIT_UNITS, LIMITS, LOWER_LIMITS, OBJECTIVE
 from .report import (DesignResult, bound_multipliers, display_objective, limit_multipliers, limit_quantity,
                      limit_words, mission_fields, multiplier_sentences, robust_fields)
 from .uncertainty import draw_samples
-from .verification import nominal_problem, sample_outputs, verify
+from .verification import nominal_problem, prefetch_sample_outputs, sample_outputs, verify
 
 __all__ = ["Options", "evaluate_designs", "evaluate_values", "optimize", "start_points", "warm_up"]
 
@@ -314,18 +314,28 @@ class _Runner:
         self.limit_values = np.broadcast_to(np.asarray(self.data.limit_values),
                                             (self.lanes, len(problem.limit_names))).copy()
 
-    def run(self, v, mu, rho, active, objective_weight, max_iter, data=None, gradient_tolerance=None,
-            limit_values=None):
-        """One inner solve on every active lane (max_iter = 0: just evaluate at v)."""
+    def _arguments(self, v, mu, rho, active, objective_weight, max_iter, data=None, gradient_tolerance=None,
+                   limit_values=None) -> tuple:
+        """The kernel's arguments of `run`."""
         arr = lambda a: jnp.asarray(a, self.dtype)
         tolerance = self.options.gradient_tolerance if gradient_tolerance is None else gradient_tolerance
         values = self.limit_values if limit_values is None else limit_values
-        out = self.kernel(arr(v), arr(mu), arr(rho), jnp.asarray(active), arr(values),
-                          arr(objective_weight), jnp.asarray(max_iter, jnp.int32),
-                          arr(tolerance), self.data if data is None else data)
+        return (arr(v), arr(mu), arr(rho), jnp.asarray(active), arr(values), arr(objective_weight),
+                jnp.asarray(max_iter, jnp.int32), arr(tolerance), self.data if data is None else data)
+
+    def run(self, v, mu, rho, active, objective_weight, max_iter, data=None, gradient_tolerance=None,
+            limit_values=None):
+        """One inner solve on every active lane (max_iter = 0: just evaluate at v)."""
+        out = self.kernel(*self._arguments(v, mu, rho, active, objective_weight, max_iter, data,
+                                           gradient_tolerance, limit_values))
         out = jax.device_get(out)
         self.evaluations += int(np.asarray(out["evals"]).sum())
         return out
+
+    def prefetch(self) -> None:
+        """Start loading (or compiling) the kernel in the background (`kernel_store.StoredJit.prefetch`)."""
+        self.kernel.prefetch(*self._arguments(np.zeros((self.lanes, 3)), np.zeros((self.lanes, self.m)),
+                                              np.ones(self.lanes), self.real, 1.0, 0))
 
     def evaluate(self, v, active=None, limit_values=None):
         """One evaluation at v (no iterations, zero multipliers) on the `active` lanes (default: the real ones)."""
@@ -373,11 +383,15 @@ def warm_up(problem: Problem, options: Optional[Options] = None) -> float:
     options = options or Options()
     started = time.perf_counter()
     runner = _Runner(problem, options)
+    robust = problem.uncertainty is not None and options.verify
+    if robust:      # the nominal solve's and the verification's kernels load beside this one
+        soils, loads = draw_samples(problem.uncertainty, problem.soil, problem.load, count=1)
+        _Runner(nominal_problem(problem), options).prefetch()
+        prefetch_sample_outputs(problem, soils, loads, options.nodes)
     z = np.full((runner.lanes, 3), 0.5)
     runner.evaluate(np.arcsin(np.sqrt(z)), np.ones(runner.lanes, bool))
-    if problem.uncertainty is not None and options.verify:    # the nominal solve and the verification's kernel
+    if robust:                                                # the nominal solve and the verification's kernel
         warm_up(nominal_problem(problem), options)
-        soils, loads = draw_samples(problem.uncertainty, problem.soil, problem.load, count=1)
         sample_outputs(problem, problem_design(problem, z[0]), soils, loads, options.nodes)
     return time.perf_counter() - started
 

@@ -46,8 +46,8 @@ from .robust import mission_sample_values, sample_values
 from .statistics import cvar_interval, mean_interval, probability_interval, quantile_interval
 from .uncertainty import VERIFICATION_SEED_OFFSET, verification_samples
 
-__all__ = ["CHUNK", "MISSION_CHUNK", "QUANTITIES", "MISSION_QUANTITIES", "nominal_problem", "sample_outputs", "design_statistics",
-           "verify"]
+__all__ = ["CHUNK", "MISSION_CHUNK", "QUANTITIES", "MISSION_QUANTITIES", "nominal_problem", "sample_outputs",
+           "prefetch_sample_outputs", "design_statistics", "verify"]
 
 #: Samples per call of the compiled verification function (single-point problems).
 CHUNK = 8192
@@ -111,19 +111,38 @@ def sample_outputs(problem: Problem, design, soils, loads, nodes: int = DEFAULT_
     objective, drawbar_pull (mean over the slips), sinkage, torque (largest over the slips), deformation,
     drawbar_pull_min (smallest over the slips), valid, status; for a mission objective, mission_energy,
     gradeability, sinkage, torque, deformation (largest over the conditions), slip_excess (N, conditions)."""
-    data, config = prepare(problem.replace(uncertainty=None, statistic="mean", chance={}), nodes=nodes)
-    kernel = _kernel(config, problem.mission is not None)
-    chunk = chunk or (CHUNK if problem.mission is None else MISSION_CHUNK)
+    kernel, data, chunk = _verification_kernel(problem, nodes, chunk)
     x = jnp.asarray(np.asarray(design, float), data.lower.dtype)
     soils, loads = jax.tree_util.tree_map(np.asarray, (soils, loads))
     count = int(loads.shape[0])
     parts = []
     for start in range(0, count, chunk):
         index = np.minimum(np.arange(start, start + chunk), count - 1)      # the last chunk padded
-        take = lambda a: jnp.asarray(a[index], data.lower.dtype)
-        out = jax.device_get(kernel(x, data, jax.tree_util.tree_map(take, soils), take(loads)))
+        out = jax.device_get(kernel(x, data, *_samples(data, soils, loads, index)))
         parts.append({k: np.asarray(v)[: min(chunk, count - start)] for k, v in out.items()})
     return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+
+
+def prefetch_sample_outputs(problem: Problem, soils, loads, nodes: int = DEFAULT_NODES,
+                            chunk: Optional[int] = None) -> None:
+    """Start loading the compiled kernel of `sample_outputs(problem, design, soils, loads, ...)` in the
+    background (`kernel_store.StoredJit.prefetch`; samples of the same structure and dtype will do)."""
+    kernel, data, chunk = _verification_kernel(problem, nodes, chunk)
+    soils, loads = jax.tree_util.tree_map(np.asarray, (soils, loads))
+    kernel.prefetch(jnp.zeros(3, data.lower.dtype), data, *_samples(data, soils, loads, np.zeros(chunk, int)))
+
+
+def _verification_kernel(problem: Problem, nodes: int, chunk: Optional[int]) -> tuple[Callable, Any, int]:
+    """(kernel, data, samples per call) of `sample_outputs`."""
+    data, config = prepare(problem.replace(uncertainty=None, statistic="mean", chance={}), nodes=nodes)
+    kernel = _kernel(config, problem.mission is not None)
+    return kernel, data, chunk or (CHUNK if problem.mission is None else MISSION_CHUNK)
+
+
+def _samples(data, soils, loads, index: np.ndarray) -> tuple:
+    """The samples at `index` as the kernel takes them (arrays of the problem's float dtype)."""
+    take = lambda a: jnp.asarray(a[index], data.lower.dtype)
+    return jax.tree_util.tree_map(take, soils), take(loads)
 
 
 def _filled(values: np.ndarray, valid: np.ndarray, tail: str) -> np.ndarray:
