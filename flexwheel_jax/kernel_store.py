@@ -109,19 +109,16 @@ class StoredJit:
         self.name = name
         self.static_key = static_key
         self.jitted = jax.jit(fn)
-        self._calls: dict[str, tuple] = {}
+        self._calls: dict[tuple, tuple | Future] = {}     # signature -> (out_tree, compiled) or a prefetch
 
     def __call__(self, *args):
-        if _DIRECTORY is None:
+        stored = _stored_call(args)
+        if stored is None:
             return self.jitted(*args)
-        leaves, in_tree = jax.tree_util.tree_flatten(args)
-        if any(isinstance(leaf, jax.core.Tracer) for leaf in leaves):
-            return self.jitted(*args)
-        avals = tuple(_typeof(leaf) for leaf in leaves)
-        signature = (in_tree, avals)            # this process's calls: no disk key, no file access
+        leaves, signature = stored
         entry = self._calls.get(signature)
         if entry is None:
-            entry = self._load_or_export(in_tree, avals)
+            entry = self._load_or_export(*signature)
         elif isinstance(entry, Future):         # prefetched: wait for it (its error, if any, raises here)
             entry = entry.result()
         self._calls[signature] = entry
@@ -138,14 +135,10 @@ class StoredJit:
         The later call waits for the load instead of doing it. Nothing happens when the store
         is off, under a trace, or for a signature this object has already loaded or prefetched.
         """
-        if _DIRECTORY is None:
+        stored = _stored_call(args)
+        if stored is None or stored[1] in self._calls:
             return
-        leaves, in_tree = jax.tree_util.tree_flatten(args)
-        if any(isinstance(leaf, jax.core.Tracer) for leaf in leaves):
-            return
-        signature = (in_tree, tuple(_typeof(leaf) for leaf in leaves))
-        if signature in self._calls:
-            return
+        signature = stored[1]
         # The thread sees JAX's global settings, not this thread's `with` contexts: the entry's
         # key is made here, and the thread traces (when it exports) under this thread's settings.
         path = self._path(*signature)
@@ -189,6 +182,17 @@ class StoredJit:
         # Compiled here (the compilation cache's executable, when it has it), not at the first call,
         # so that a prefetch does the whole load in its thread.
         return out_tree, jax.jit(exported.call).lower(*specs).compile()
+
+
+def _stored_call(args: tuple):
+    """(leaves, signature) of a call the store serves, signature = (tree, avals) (this process's
+    key: no disk key, no file access); None when the store is off or the call is traced."""
+    if _DIRECTORY is None:
+        return None
+    leaves, in_tree = jax.tree_util.tree_flatten(args)
+    if any(isinstance(leaf, jax.core.Tracer) for leaf in leaves):
+        return None
+    return leaves, (in_tree, tuple(_typeof(leaf) for leaf in leaves))
 
 
 def _enable_x64(value: bool):

@@ -385,13 +385,14 @@ def warm_up(problem: Problem, options: Optional[Options] = None) -> float:
     runner = _Runner(problem, options)
     robust = problem.uncertainty is not None and options.verify
     if robust:      # the nominal solve's and the verification's kernels load beside this one
+        nominal = nominal_problem(problem)
         soils, loads = draw_samples(problem.uncertainty, problem.soil, problem.load, count=1)
-        _Runner(nominal_problem(problem), options).prefetch()
+        _Runner(nominal, options).prefetch()
         prefetch_sample_outputs(problem, soils, loads, options.nodes)
     z = np.full((runner.lanes, 3), 0.5)
     runner.evaluate(np.arcsin(np.sqrt(z)), np.ones(runner.lanes, bool))
     if robust:                                                # the nominal solve and the verification's kernel
-        warm_up(nominal_problem(problem), options)
+        warm_up(nominal, options)
         sample_outputs(problem, problem_design(problem, z[0]), soils, loads, options.nodes)
     return time.perf_counter() - started
 
