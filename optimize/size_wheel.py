@@ -97,6 +97,10 @@ def main(argv=None) -> int:
     print(problem.describe())
     print()
 
+    if plot_path is not None:
+        _import_in_background("matplotlib.pyplot")
+        if problem.uncertainty is None:     # the figure's grid goes through the values-only kernel
+            fwd.prefetch_values(problem, options)
     if problem.mission is None:
         fwd.prefetch_model_spread(problem)      # its kernels load in the background, beside the optimiser's
     compile_seconds = fwd.warm_up(problem, options)
@@ -160,6 +164,17 @@ def _front(problem, options, points, json_path: Path, plot_path, quiet: bool) ->
     return seconds
 
 
+def _import_in_background(module: str) -> None:
+    """Import `module` in a daemon thread. matplotlib.pyplot takes about 0.5 s to import; while
+    the kernels load, XLA releases the GIL, so the import overlaps the load instead of following
+    it. A later `import` of the module waits for this one (Python's per-module import lock)."""
+    import importlib
+    import threading
+
+    threading.Thread(target=importlib.import_module, args=(module,), name=f"import {module}",
+                     daemon=True).start()
+
+
 def _add_to_json(path: Path, **entries) -> None:
     """Add top-level entries to a written result JSON."""
     import json
@@ -199,7 +214,11 @@ def draw(problem, result, path: Path, grid: int = 41, options=None, progress: bo
     A, Bm = np.meshgrid(axis_i, axis_j, indexing="ij")
     designs = np.broadcast_to(best, A.shape + (3,)).copy()
     designs[..., i], designs[..., j] = A, Bm
-    ev = fwd.evaluate_designs(problem, designs, options, progress=progress)
+    # Values only, 256 designs per call (a tenth of the time of the optimiser's 8-lane value-and-
+    # Jacobian kernel); a robust problem's designs each run at every soil sample, which the
+    # optimiser's kernel already holds, so its grid goes through that kernel.
+    kernel = "optimizer" if problem.uncertainty is not None else "values"
+    ev = fwd.evaluate_designs(problem, designs, options, progress=progress, kernel=kernel)
 
     units = {"diameter": "m", "width": "m", "lam": "-"}
     fig, ax = plt.subplots(figsize=(7.5, 5.8), constrained_layout=True)

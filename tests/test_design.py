@@ -455,3 +455,53 @@ def test_size_wheel_figure_grid_defaults_by_problem_kind():
                           "pressurized_rover_mission_robust")}
     assert grids == {"pressurized_rover": 41, "pressurized_rover_robust": 21, "pressurized_rover_mission": 41,
                      "pressurized_rover_mission_robust": 11}
+
+
+def test_the_values_kernel_evaluates_a_grid_as_the_optimizer_kernel_does():
+    """evaluate_designs(kernel="values") (the size_wheel figure's path) against the optimiser's
+    kernel: same keys, same flags, the same values to rounding (one is the primal of a jacfwd)."""
+    problem = fwd.load_problem(MAIN_PROBLEM)
+    rng = np.random.default_rng(7)
+    # a (5, 7) grid, some designs outside the bounds (clipped by both paths)
+    designs = rng.uniform(np.array(problem.lower) - 0.05, np.array(problem.upper) + 0.05, (5, 7, 3))
+    through_optimizer = fwd.evaluate_designs(problem, designs, OPTIONS)
+    through_values = fwd.evaluate_designs(problem, designs, OPTIONS, kernel="values")
+    assert through_values.keys() == through_optimizer.keys()
+    assert through_optimizer["feasible"].any() and not through_optimizer["feasible"].all()
+    for key, expected in through_optimizer.items():
+        assert through_values[key].shape == expected.shape, key
+        if expected.dtype == bool or np.issubdtype(expected.dtype, np.integer):
+            np.testing.assert_array_equal(through_values[key], expected, err_msg=key)
+        else:
+            np.testing.assert_allclose(through_values[key], expected, rtol=1e-12, atol=1e-12, err_msg=key)
+    with pytest.raises(ValueError, match="kernel = 'fast' must be 'optimizer' or 'values'"):
+        fwd.evaluate_designs(problem, designs, OPTIONS, kernel="fast")
+
+
+def test_prefetch_values_loads_the_shape_every_values_grid_uses(monkeypatch):
+    """`prefetch_values` starts the values kernel for the one shape (`VALUE_CHUNK` rows) that
+    evaluate_designs(kernel="values") calls for any grid size, here 3 and 300 designs."""
+    from flexwheel_jax import kernel_store
+    from flexwheel_jax.design.optimizer import VALUE_CHUNK
+
+    problem = fwd.load_problem(MAIN_PROBLEM)
+    prefetched, called = [], []
+    prefetch, call = kernel_store.StoredJit.prefetch, kernel_store.StoredJit.__call__
+
+    def recording_prefetch(self, *args):
+        prefetched.append((self.name, kernel_store._stored_call(args)[1]))
+        return prefetch(self, *args)
+
+    def recording_call(self, *args):
+        called.append((self.name, kernel_store._stored_call(args)[1]))
+        return call(self, *args)
+
+    monkeypatch.setattr(kernel_store.StoredJit, "prefetch", recording_prefetch)
+    monkeypatch.setattr(kernel_store.StoredJit, "__call__", recording_call)
+    fwd.prefetch_values(problem, OPTIONS)
+    assert len(prefetched) == 1 and prefetched[0][0] == "values"
+    assert prefetched[0][1][1][0].shape == (VALUE_CHUNK, 3)
+    for count in (3, 300):
+        called.clear()
+        fwd.evaluate_designs(problem, np.tile(problem.lower, (count, 1)), OPTIONS, kernel="values")
+        assert called and all(entry == prefetched[0] for entry in called)

@@ -187,6 +187,21 @@ def test_mission_optimum_against_a_dense_grid(problem, optimum):
     assert optimum.limits["wheel_mass"]["active"] and optimum.limits["deformation"]["active"]
 
 
+def test_mission_grid_through_the_values_kernel_matches_the_optimizer_kernel(problem, optimum):
+    """The size_wheel figure's path for a mission (evaluate_designs(kernel="values")) gives the
+    optimiser kernel's per-condition quantities and flags."""
+    designs = np.array([optimum.design, problem.lower, problem.upper, [1.0, 0.3, 0.75]])
+    through_optimizer = fwd.evaluate_designs(problem, designs, OPTIONS)
+    through_values = fwd.evaluate_designs(problem, designs, OPTIONS, kernel="values")
+    assert through_values.keys() == through_optimizer.keys()
+    assert "condition_sinkage" in through_values and through_optimizer["valid"].all()
+    for key, expected in through_optimizer.items():
+        if expected.dtype == bool or np.issubdtype(expected.dtype, np.integer):
+            np.testing.assert_array_equal(through_values[key], expected, err_msg=key)
+        else:
+            np.testing.assert_allclose(through_values[key], expected, rtol=1e-10, atol=1e-10, err_msg=key)
+
+
 def test_mission_optimum_against_a_zoomed_grid(problem, optimum):
     """Within 0.1 %: a dense grid around the optimum (the diameter on its bound) has no better
     feasible design, and its best feasible design is within 0.1 % of the optimum."""

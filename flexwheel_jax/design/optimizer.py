@@ -66,7 +66,7 @@ from .report import (DesignResult, bound_multipliers, display_objective, limit_m
 from .uncertainty import draw_samples
 from .verification import nominal_problem, prefetch_sample_outputs, sample_outputs, verify
 
-__all__ = ["Options", "evaluate_designs", "evaluate_values", "optimize", "start_points", "warm_up"]
+__all__ = ["Options", "evaluate_designs", "evaluate_values", "optimize", "prefetch_values", "start_points", "warm_up"]
 
 _INVALID_MERIT = 1.0e3
 _KICK_Z = 1e-3          # distance (scaled) a variable stuck on a bound is moved inside
@@ -316,12 +316,14 @@ class _Runner:
 
     def _arguments(self, v, mu, rho, active, objective_weight, max_iter, data=None, gradient_tolerance=None,
                    limit_values=None) -> tuple:
-        """The kernel's arguments of `run`."""
-        arr = lambda a: jnp.asarray(a, self.dtype)
+        """The kernel's arguments of `run`, as host (NumPy) arrays: the compiled kernel takes them
+        as they are, and `jnp.asarray` would dispatch a device operation per argument (a warm
+        size_wheel.py makes 221 calls, 0.3 s of conversions)."""
+        arr = lambda a: np.asarray(a, self.dtype)
         tolerance = self.options.gradient_tolerance if gradient_tolerance is None else gradient_tolerance
         values = self.limit_values if limit_values is None else limit_values
-        return (arr(v), arr(mu), arr(rho), jnp.asarray(active), arr(values), arr(objective_weight),
-                jnp.asarray(max_iter, jnp.int32), arr(tolerance), self.data if data is None else data)
+        return (arr(v), arr(mu), arr(rho), np.asarray(active, bool), arr(values), arr(objective_weight),
+                np.asarray(max_iter, np.int32), arr(tolerance), self.data if data is None else data)
 
     def run(self, v, mu, rho, active, objective_weight, max_iter, data=None, gradient_tolerance=None,
             limit_values=None):
@@ -398,20 +400,29 @@ def warm_up(problem: Problem, options: Optional[Options] = None) -> float:
 
 
 def evaluate_designs(problem: Problem, designs, options: Optional[Options] = None,
-                     progress: bool = False) -> dict[str, np.ndarray]:
-    """Evaluate many designs with the optimiser's compiled kernel (no extra compilation).
+                     progress: bool = False, kernel: str = "optimizer") -> dict[str, np.ndarray]:
+    """Evaluate many designs: objective, limited quantities and feasibility on a grid.
 
-    Batches of `lanes` designs (the padded number of starts) go through the kernel with
-    zero iterations, i.e. one value-and-Jacobian evaluation each. Designs are clipped to
-    the bounds; fixed variables take their fixed value.
+    Designs are clipped to the bounds; fixed variables take their fixed value.
 
     Args:
         problem: the design problem (soil, load, slips, limits, mass model).
         designs: array (..., 3) of (D m, B m, lam -).
-        options: only `starts` (the batch size) and `nodes` matter.
+        options: `starts` (the optimiser kernel's batch size) and `nodes` matter.
         progress: True for a tqdm bar over the batches on stderr (two plain lines when stderr
             is not a terminal), for grids that take long (a robust problem's designs each run
             at every soil sample).
+        kernel: which compiled function evaluates them.
+            - "optimizer" (default): the optimiser's kernel with zero iterations, in batches of
+              its `lanes` designs (the padded number of starts): no extra compilation after
+              `warm_up` or `optimize`, but each design costs a value and a 3-tangent Jacobian.
+            - "values": the values-only kernel of `evaluate_values`, `VALUE_CHUNK` designs per
+              call (a smaller grid is padded to one call): one more kernel to compile (or
+              load: `prefetch_values` starts that in the background), then about a tenth of
+              the time per design (the 41 x 41 grid of the default problem: 0.015 s against
+              0.20 s).
+            The two give the same values; a design is invalid in both where its values are not
+            finite, and with "optimizer" also where its Jacobian is not.
 
     Returns:
         numpy arrays of shape (...): objective, drawbar_pull, drawbar_pull_coefficient,
@@ -420,19 +431,28 @@ def evaluate_designs(problem: Problem, designs, options: Optional[Options] = Non
         none), feasible (valid and violation <= 0), and per-slip arrays (..., n_slips).
     """
     options = options or Options()
-    runner = _Runner(problem, options)
     designs = np.asarray(designs, dtype=float)
-    shape = designs.shape[:-1]
-    flat = designs.reshape(-1, 3)
+    shape, flat = designs.shape[:-1], designs.reshape(-1, 3)
+    if kernel == "values":
+        value_kernel, data = _value_kernel(problem, options)
+        z = np.asarray(scaled_design(problem, flat), data.lower.dtype)
+        F, q = _in_chunks(value_kernel, z, data, progress, whole_chunks=True)
+    elif kernel == "optimizer":
+        F, q = _optimizer_rows(problem, flat, options, progress)
+    else:
+        raise ValueError(f"evaluate_designs: kernel = {kernel!r} must be 'optimizer' or 'values'")
+    return {k: a.reshape(shape + a.shape[1:]) for k, a in _grid_quantities(problem, F, q).items()}
+
+
+def _optimizer_rows(problem: Problem, flat: np.ndarray, options: Options,
+                    progress: bool) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """(F, quantities) of the rows of `flat` (n, 3) through the optimiser's kernel, `lanes` at a time."""
+    runner = _Runner(problem, options)
     v_all = np.arcsin(np.sqrt(scaled_design(problem, flat)))
     lanes, count = runner.lanes, flat.shape[0]
     every = np.ones(lanes, bool)
     F_parts, q_parts = [], []
-    batches = range(0, count, lanes)
-    if progress:
-        from ..sensitivity import progress_bar
-        batches = progress_bar(batches, desc=f"evaluating {count} designs", unit=" batch", leave=False)
-    for start in batches:
+    for start in _batches(range(0, count, lanes), count, progress):
         v = np.zeros((lanes, 3))
         chunk = v_all[start:start + lanes]
         v[: len(chunk)] = chunk
@@ -441,12 +461,25 @@ def evaluate_designs(problem: Problem, designs, options: Optional[Options] = Non
         q_parts.append({k: np.asarray(a)[: len(chunk)] for k, a in out["q"].items()})
     F = np.concatenate(F_parts) if F_parts else np.zeros((0, 1 + runner.m))
     q = {k: np.concatenate([p[k] for p in q_parts]) for k in (q_parts[0] if q_parts else {})}
+    return F, q
+
+
+def _batches(batches: range, count: int, progress: bool):
+    """The batches, under a progress bar when asked."""
+    if not progress:
+        return batches
+    from ..sensitivity import progress_bar
+    return progress_bar(batches, desc=f"evaluating {count} designs", unit=" batch", leave=False)
+
+
+def _grid_quantities(problem: Problem, F: np.ndarray, q: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """`evaluate_designs`' quantities of n designs from their scaled rows F (n, 1 + m) and the
+    model's quantities q."""
     valid = q["valid"] & np.isfinite(F).all(axis=1)
     violation = np.maximum(F[:, 1:].max(axis=1, initial=-np.inf), 0.0)
     if problem.mission is not None:
-        result = dict(q, valid=valid, violation=violation, feasible=valid & (violation <= 0.0))
-        return {k: a.reshape(shape + a.shape[1:]) for k, a in result.items()}
-    result = dict(
+        return dict(q, valid=valid, violation=violation, feasible=valid & (violation <= 0.0))
+    return dict(
         objective=q["objective"], drawbar_pull=q["drawbar_pull"],
         drawbar_pull_coefficient=q["drawbar_pull_coefficient"], tractive_efficiency=q["tractive_efficiency"],
         wheel_mass=q["wheel_mass"], deformation=q["deformation"], sinkage=q["sinkage_per_slip"].max(axis=-1),
@@ -454,7 +487,6 @@ def evaluate_designs(problem: Problem, designs, options: Optional[Options] = Non
         feasible=valid & (violation <= 0.0), sinkage_per_slip=q["sinkage_per_slip"],
         torque_per_slip=q["torque_per_slip"], drawbar_pull_per_slip=q["drawbar_pull_per_slip"],
         **{k: a for k, a in q.items() if k.startswith(("sample_", "chance_"))})
-    return {k: a.reshape(shape + a.shape[1:]) for k, a in result.items()}
 
 
 _VALUE_KERNELS: dict[Any, Callable] = {}
@@ -463,14 +495,40 @@ _VALUE_KERNELS: dict[Any, Callable] = {}
 VALUE_CHUNK = 256
 
 
-def _in_chunks(kernel: Callable, z: np.ndarray, data) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+def _value_kernel(problem: Problem, options: Options) -> tuple[Callable, Any]:
+    """(kernel, data): the values-only kernel of the problem's shape (built once per shape) and
+    the problem's traced data. kernel(z (n, 3), data) -> (F (n, 1 + m), quantities)."""
+    data, config = prepare(problem, 1.0, options.nodes)
+    if config not in _VALUE_KERNELS:
+        def one(z, d):
+            F, q = scaled_functions(z, d, config)
+            finite = jnp.all(jnp.isfinite(F))
+            return jnp.where(jnp.isfinite(F), F, 0.0), dict(q, valid=q["valid"] & finite)
+        _VALUE_KERNELS[config] = stored_kernel(jax.vmap(one, in_axes=(0, None)), "values", config)
+    return _VALUE_KERNELS[config], data
+
+
+def prefetch_values(problem: Problem, options: Optional[Options] = None) -> None:
+    """Start loading (or compiling) the values-only kernel of `evaluate_values` and of
+    `evaluate_designs(..., kernel="values")` in a background thread, for batches of
+    `VALUE_CHUNK` designs or more (`kernel_store.StoredJit.prefetch`; nothing happens when the
+    exported-kernel store is off)."""
+    kernel, data = _value_kernel(problem, options or Options())
+    if hasattr(kernel, "prefetch"):
+        kernel.prefetch(np.zeros((VALUE_CHUNK, 3), data.lower.dtype), data)
+
+
+def _in_chunks(kernel: Callable, z: np.ndarray, data, progress: bool = False,
+               whole_chunks: bool = False) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """kernel(z, data) over the rows of z: in one call up to `VALUE_CHUNK` rows, else in chunks of
-    that size (the last one padded with copies of the first row, whose results are dropped)."""
+    that size (the last one padded with copies of the first row, whose results are dropped).
+    `whole_chunks`: pad a smaller batch to one chunk too, so that every batch size uses the one
+    compiled shape (the one `prefetch_values` loads)."""
     n = len(z)
-    size = min(n, VALUE_CHUNK) or 1          # an empty batch: one call on no rows, as before
+    size = VALUE_CHUNK if whole_chunks else (min(n, VALUE_CHUNK) or 1)   # empty: one call on no rows
     padded = np.concatenate([z, np.repeat(z[:1], -n % size, axis=0)])
-    chunks = [jax.device_get(kernel(jnp.asarray(padded[start:start + size]), data))
-              for start in range(0, max(len(padded), 1), size)]
+    chunks = [jax.device_get(kernel(padded[start:start + size], data))
+              for start in _batches(range(0, max(len(padded), 1), size), n, progress)]
     F = np.concatenate([F for F, _ in chunks])[:n]
     q = {key: np.concatenate([q[key] for _, q in chunks])[:n] for key in chunks[0][1]}
     return F, q
@@ -492,16 +550,9 @@ def evaluate_values(problem: Problem, designs, options: Optional[Options] = None
         (-1 where a limit is not set), `valid`, `feasible` (valid and every g_j <= 0) and the
         quantities of `evaluate_designs`.
     """
-    options = options or Options()
-    data, config = prepare(problem, 1.0, options.nodes)
-    if config not in _VALUE_KERNELS:
-        def one(z, d):
-            F, q = scaled_functions(z, d, config)
-            finite = jnp.all(jnp.isfinite(F))
-            return jnp.where(jnp.isfinite(F), F, 0.0), dict(q, valid=q["valid"] & finite)
-        _VALUE_KERNELS[config] = stored_kernel(jax.vmap(one, in_axes=(0, None)), "values", config)
+    kernel, data = _value_kernel(problem, options or Options())
     z = scaled_design(problem, np.asarray(designs, float).reshape(-1, 3))
-    F, q = _in_chunks(_VALUE_KERNELS[config], np.asarray(z, data.lower.dtype), data)
+    F, q = _in_chunks(kernel, np.asarray(z, data.lower.dtype), data)
     constraints = F[:, 1:]
     feasible = q["valid"] & np.all(constraints <= 0.0, axis=1)
     return dict(q, constraints=constraints, feasible=feasible)
