@@ -4,7 +4,7 @@ The library never enables float64 on import; call
 ``jax.config.update("jax_enable_x64", True)`` for the full-accuracy (1e-8) model.
 """
 
-from . import design, status
+from . import status
 from .model import Model
 from .params import JLU_M1, REFERENCE_WHEEL, Soil, Wheel, validate_inputs
 from .quadrature import DEFAULT_NODES
@@ -30,6 +30,16 @@ from .validation import ValidationReport, cross_validate, validate
 from .vehicle import Condition, Gradeability, OperatingPoint, Vehicle, gradeability, operating_point
 
 __version__ = "0.1.0"
+
+
+def __getattr__(name: str):
+    """`fw.design` is imported on first use: it brings optax and the optimiser (0.2 s), which
+    `flexwheel predict` and the model alone do not need."""
+    if name == "design":
+        import importlib
+
+        return importlib.import_module(".design", __name__)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 __all__ = [
     "CalibrationResult",

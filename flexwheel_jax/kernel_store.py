@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import importlib.metadata
 import os
 import pickle
 import tempfile
@@ -39,7 +40,6 @@ from typing import Callable, Hashable
 
 import jax
 import jaxlib
-import optax
 
 __all__ = ["StoredJit", "enable", "disable", "directory"]
 
@@ -153,7 +153,7 @@ class StoredJit:
     def _key(self, in_tree, avals) -> str:
         """The entry's name on disk (module docstring: what it holds)."""
         parts = [self.name, repr(self.static_key), str(in_tree), ";".join(map(_signature, avals)),
-                 jax.__version__, jaxlib.__version__, optax.__version__,
+                 jax.__version__, jaxlib.__version__, _optax_version(),
                  str(jax.config.jax_enable_x64), str(jax.config.jax_numpy_dtype_promotion),
                  jax.default_backend(), _source_hash()]
         return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:32]
@@ -193,6 +193,16 @@ def _stored_call(args: tuple):
     if any(isinstance(leaf, jax.core.Tracer) for leaf in leaves):
         return None
     return leaves, (in_tree, tuple(_typeof(leaf) for leaf in leaves))
+
+
+@functools.cache
+def _optax_version() -> str:
+    """The installed optax's version, from its metadata: importing optax (0.06 s) only for the
+    key would cost every process that runs no optimiser, e.g. `flexwheel predict`."""
+    try:
+        return importlib.metadata.version("optax")
+    except importlib.metadata.PackageNotFoundError:
+        return "none"
 
 
 def _enable_x64(value: bool):

@@ -46,10 +46,12 @@ def test_import_does_not_enable_x64_and_physics_imports_no_drivers():
         "import sys, jax, flexwheel_jax as fw\n"
         "assert not jax.config.jax_enable_x64\n"
         "assert 'matplotlib' not in sys.modules, 'physics imported matplotlib'\n"
+        "assert 'optax' not in sys.modules and 'flexwheel_jax.design' not in sys.modules, 'imported the optimiser'\n"
         "r = fw.traction(fw.REFERENCE_WHEEL, fw.JLU_M1, 4000.0, 0.2)\n"
         "assert r.drawbar_pull.dtype == jax.numpy.float32\n"
         "print(float(r.drawbar_pull))\n"
     )
+    code += "import flexwheel_jax.design as fwd\nassert fw.design is fwd and fw.design.Options\n"
     out = run("-c", code)
     import flexwheel_jax as fw
 
