@@ -99,7 +99,7 @@ def main(argv=None) -> int:
 
     if plot_path is not None:
         _import_in_background("matplotlib.pyplot")
-        if problem.uncertainty is None:     # the figure's grid goes through the values-only kernel
+        if _grid_kernel(problem) == "values":
             fwd.prefetch_values(problem, options)
     if problem.mission is None:
         fwd.prefetch_model_spread(problem)      # its kernels load in the background, beside the optimiser's
@@ -214,11 +214,7 @@ def draw(problem, result, path: Path, grid: int = 41, options=None, progress: bo
     A, Bm = np.meshgrid(axis_i, axis_j, indexing="ij")
     designs = np.broadcast_to(best, A.shape + (3,)).copy()
     designs[..., i], designs[..., j] = A, Bm
-    # Values only, 256 designs per call (a tenth of the time of the optimiser's 8-lane value-and-
-    # Jacobian kernel); a robust problem's designs each run at every soil sample, which the
-    # optimiser's kernel already holds, so its grid goes through that kernel.
-    kernel = "optimizer" if problem.uncertainty is not None else "values"
-    ev = fwd.evaluate_designs(problem, designs, options, progress=progress, kernel=kernel)
+    ev = fwd.evaluate_designs(problem, designs, options, progress=progress, kernel=_grid_kernel(problem))
 
     units = {"diameter": "m", "width": "m", "lam": "-"}
     fig, ax = plt.subplots(figsize=(7.5, 5.8), constrained_layout=True)
@@ -268,6 +264,17 @@ def draw(problem, result, path: Path, grid: int = 41, options=None, progress: bo
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=130)
     plt.close(fig)
+
+
+def _grid_kernel(problem) -> str:
+    """The kernel that evaluates the figure's grid (`fwd.evaluate_designs`): the values-only one
+    for a single-point problem (0.015 s for 41 x 41 designs against 0.2 s through the
+    optimiser's; its load overlaps the optimiser's), else the optimiser's. A mission's values
+    kernel takes longer to load (about 1.6 s, and slows the optimiser kernel's load beside it
+    from 7 to 12-14 s) than the grid takes through the optimiser's kernel (1.7 s), and a robust
+    problem's grid is its samples' work either way."""
+    plain = problem.mission is None and problem.uncertainty is None
+    return "values" if plain else "optimizer"
 
 
 def _contour_label(problem, name: str, limit: float, unit: str) -> str:
