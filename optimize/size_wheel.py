@@ -97,12 +97,12 @@ def main(argv=None) -> int:
     print(problem.describe())
     print()
 
-    if plot_path is not None:
+    if problem.mission is None:
+        fwd.prefetch_model_spread(problem)      # its kernels load in the background, beside the optimiser's
+    if plot_path is not None:               # queued after the spread's kernels: the figure comes last
         _import_in_background("matplotlib.pyplot")
         if _grid_kernel(problem) == "values":
             fwd.prefetch_values(problem, options)
-    if problem.mission is None:
-        fwd.prefetch_model_spread(problem)      # its kernels load in the background, beside the optimiser's
     compile_seconds = fwd.warm_up(problem, options)
     print(f"compiled the optimiser in {compile_seconds:.1f} s", flush=True)
     started = time.perf_counter()
