@@ -20,7 +20,8 @@ Measures, in one run (float64 throughout):
 * peak memory (resident set size) of a process that runs the sweep once;
 * full runs only: the default mission's optimum and 16-point front after compilation, and the
   whole-process wall times of `optimize/size_wheel.py` and `flexwheel predict`, each with a
-  fresh cache directory (cold) and then again (warm: compilation cache and exported kernels).
+  fresh cache directory (cold) and then three times again (warm: compilation cache and exported
+  kernels; the median of the three, and their range).
 
 Prints a table and writes <out>/benchmark.json.
 
@@ -378,9 +379,14 @@ PROCESSES = (("size_wheel", [str(HERE.parent / "optimize" / "size_wheel.py"), "-
              ("predict", ["-m", "flexwheel_jax.cli", "predict"]))
 
 
+#: Warm runs of each whole-process measurement after its cold one.
+WARM_RUNS = 3
+
+
 def bench_processes(args):
     """Whole-process wall times of `optimize/size_wheel.py` and `flexwheel predict`: a fresh cache
-    directory (cold: compilation and export), then the same command again (warm: both caches)."""
+    directory (cold: compilation and export), then the same command `WARM_RUNS` times again (warm:
+    both caches; the median, since one warm run varies by +-0.5 s on this machine)."""
     import tempfile
 
     out = {}
@@ -391,14 +397,14 @@ def bench_processes(args):
             extra = ["--json", str(Path(outputs) / "r.json"), "--plot", str(Path(outputs) / "r.png")] \
                 if label == "size_wheel" else []
             times = []
-            for _ in range(2):
+            for _ in range(1 + WARM_RUNS):
                 started = time.perf_counter()
                 proc = subprocess.run([sys.executable] + command + extra, capture_output=True, text=True, env=env,
                                       timeout=1800)
                 times.append(time.perf_counter() - started)
                 if proc.returncode != 0:
                     return dict(error=f"{label}: {proc.stderr[-2000:]}")
-            out[label] = dict(cold_s=times[0], warm_s=times[1])
+            out[label] = dict(cold_s=times[0], warm_s=float(np.median(times[1:])), warm_runs_s=times[1:])
     return out
 
 
@@ -423,6 +429,14 @@ def bench_mission(args):
     return dict(compile_s=compile_s, optimum_s=optimum_s, optimum_evaluations=result.evaluations,
                 status=result.status, mission_energy=result.mission_energy, front_s=front_s,
                 front_points=len(front.points), front_evaluations=front.evaluations)
+
+
+def _warm_words(process: dict) -> str:
+    """'median of 3 warm runs (2.8-3.1 s)' for a whole-process row (one run: 'second run')."""
+    runs = process.get("warm_runs_s") or [process["warm_s"]]
+    if len(runs) == 1:
+        return "second run"
+    return f"median of {len(runs)} warm runs ({min(runs):.1f}-{max(runs):.1f} s)"
 
 
 def table(res) -> str:
@@ -495,9 +509,9 @@ def table(res) -> str:
         rows += [
             ("python optimize/size_wheel.py, cold", f"{sw['cold_s']:.1f} s whole process, fresh cache",
              f"<= {TARGETS['size_wheel_cold_s']:.0f} s", mark(sw["cold_s"] <= TARGETS["size_wheel_cold_s"])),
-            ("python optimize/size_wheel.py, warm", f"{sw['warm_s']:.1f} s whole process, second run",
+            ("python optimize/size_wheel.py, warm", f"{sw['warm_s']:.1f} s whole process, {_warm_words(sw)}",
              f"<= {TARGETS['size_wheel_warm_s']:.0f} s", mark(sw["warm_s"] <= TARGETS["size_wheel_warm_s"])),
-            ("flexwheel predict, warm", f"{pr['warm_s']:.1f} s whole process, second run (cold {pr['cold_s']:.1f} s)",
+            ("flexwheel predict, warm", f"{pr['warm_s']:.1f} s whole process, {_warm_words(pr)}, cold {pr['cold_s']:.1f} s",
              f"<= {TARGETS['predict_warm_s']:.0f} s", mark(pr["warm_s"] <= TARGETS["predict_warm_s"])),
         ]
     mem = res.get("memory")
