@@ -232,27 +232,37 @@ def validate_inputs(wheel: Wheel, soil: Soil, load=None, slip=None, model=None) 
 
 
 def inputs_in_range(wheel: Wheel, soil: Soil, load, slip=None, model=None):
-    """Per-lane boolean: every field inside its valid range (traceable)."""
+    """Per-lane boolean: every field inside its valid range (traceable).
+
+    The per-field checks are combined by one reduction (`_all_of`), not by a chain of `&`: XLA
+    copies an elementwise chain into every fusion that reads a value it guards (`canonicalize`
+    guards every field), and in the optimiser's kernels those copies were most of the program
+    (docs/performance.md, "Validity checks").
+    """
     from .model import MODEL_RANGES, as_model
 
     model = as_model(model)
-    ok = jnp.asarray(True)
-    for name, rng in WHEEL_RANGES.items():
-        v = getattr(wheel, name)
-        ok = ok & jnp.isfinite(v) & _in_range(v, rng)
-    for name, rng in SOIL_RANGES.items():
-        v = getattr(soil, name)
-        ok = ok & jnp.isfinite(v) & _in_range(v, rng)
-    ok = ok & jnp.isfinite(load) & _in_range(load, OPERATING_RANGES["load"])
-    ok = ok & (soil.kc / (wheel.lam * wheel.width) + soil.kphi > 0)
+    checks = [jnp.isfinite(v) & _in_range(v, rng) for v, rng in
+              [(getattr(wheel, name), rng) for name, rng in WHEEL_RANGES.items()]
+              + [(getattr(soil, name), rng) for name, rng in SOIL_RANGES.items()]
+              + [(load, OPERATING_RANGES["load"])]
+              + [(getattr(model, name), rng) for name, rng in MODEL_RANGES.items()]]
+    checks.append(soil.kc / (wheel.lam * wheel.width) + soil.kphi > 0)
     if not model.rigid:
-        ok = ok & ((wheel.k1 > 0) | (wheel.k2 > 0))
-    for name, rng in MODEL_RANGES.items():
-        v = getattr(model, name)
-        ok = ok & jnp.isfinite(v) & _in_range(v, rng)
+        checks.append((wheel.k1 > 0) | (wheel.k2 > 0))
     if slip is not None:
-        ok = ok & slip_in_range(slip, model)
-    return ok
+        checks.append(slip_in_range(slip, model))
+    return _all_of(checks)
+
+
+def _all_of(checks):
+    """The lanes where every boolean of `checks` (broadcast together) holds: the count of failed
+    checks as a product with a vector of ones (`quadrature.node_sum`), a `dot`, which XLA computes
+    once; the `reduce` of `jnp.all` it rewrites into the chain of `and`s again."""
+    from .quadrature import node_sum
+
+    failed = jnp.stack([~c for c in jnp.broadcast_arrays(*checks)], axis=-1).astype(jnp.result_type(float))
+    return node_sum(failed) == 0
 
 
 def slip_in_range(slip, model=None):
