@@ -267,14 +267,12 @@ def draw(problem, result, path: Path, grid: int = 41, options=None, progress: bo
 
 
 def _grid_kernel(problem) -> str:
-    """The kernel that evaluates the figure's grid (`fwd.evaluate_designs`): the values-only one
-    for a single-point problem (0.015 s for 41 x 41 designs against 0.2 s through the
-    optimiser's; its load overlaps the optimiser's), else the optimiser's. A mission's values
-    kernel takes longer to load (about 1.6 s, and slows the optimiser kernel's load beside it
-    from 7 to 12-14 s) than the grid takes through the optimiser's kernel (1.7 s), and a robust
-    problem's grid is its samples' work either way."""
-    plain = problem.mission is None and problem.uncertainty is None
-    return "values" if plain else "optimizer"
+    """The kernel that evaluates the figure's grid (`fwd.evaluate_designs`): the values-only one,
+    whose load overlaps the optimiser's (41 x 41 designs: 0.015 s against 0.2 s through the
+    optimiser's kernel for the default problem; the default mission's figure 1.0 s against
+    1.5 s, its warm run 11.6-12.0 s against 12.2-12.9 s, its cold one 53 s against 48 s); for a
+    robust problem the optimiser's, whose grid is its samples' work either way."""
+    return "values" if problem.uncertainty is None else "optimizer"
 
 
 def _contour_label(problem, name: str, limit: float, unit: str) -> str:
