@@ -166,7 +166,7 @@ def contact_sums(front_edge, rear_edge, slip, radius, modulus, n, c, tan_phi, K,
     # Floor of the edge values g_e: sqrt(tiny) keeps 1/g_e and its derivative 1/g_e^2 finite
     # at a zero-length arc (rebound 0), where 0 * inf would put NaN into gradients.
     floor = float(np.sqrt(np.finfo(dtype).tiny))
-    fe, re = front_edge, rear_edge
+    fe, re, (front_offset, rear_offset) = _per_point(front_edge, rear_edge, (front_offset, rear_offset), dtype=dtype)
     cols = lambda front_value, rear_value: _blend(front_value, rear_value, mask)
     edge_cos, edge_sin, length = cols(fe[0], re[0]), cols(fe[1], re[1]), cols(fe[2], re[2])
     rho = jnp.asarray(2.0 * mask - 1.0, dtype)
@@ -210,6 +210,28 @@ def _log_near_one(y):
 def _log_near_one_jvp(primals, tangents):
     (y,), (dy,) = primals, tangents
     return _log_near_one(y), dy / jnp.maximum(y, 0.25)
+
+
+def _per_point(*groups, dtype):
+    """The per-point values of `groups` (tuples of arrays), unchanged, through one `dot` with an
+    identity matrix, so that XLA computes them once per point and the per-node loops read them.
+
+    Otherwise XLA fuses their arithmetic (the edge angles' cos, sin and lengths, the
+    displacement offsets) into every per-node loop that broadcasts them, and in forward mode
+    into each tangent's loops too. Exact: each output is x_k * 1 plus zeros (every value is
+    finite here: `edge_from_height` clamps, the lengths are floored at 0). Measured on the 64^3
+    benchmark sweep (best of 7, alternating runs): gradients with respect to (D, B, lam)
+    0.381-0.384 s -> 0.322-0.343 s, forward 0.094-0.095 s -> 0.087-0.090 s; forward values
+    identical, gradients to rounding (docs/performance.md).
+    """
+    flat = [value for group in groups for value in group]
+    values = jnp.broadcast_arrays(*[jnp.asarray(value, dtype) for value in flat])
+    stacked = jnp.stack(values, axis=-1) @ jnp.eye(len(values), dtype=dtype)
+    out, start = [], 0
+    for group in groups:
+        out.append(tuple(stacked[..., start + j] for j in range(len(group))))
+        start += len(group)
+    return out
 
 
 def _blend(front_value, rear_value, mask):
