@@ -102,17 +102,21 @@ class StoredJit:
         name: a label for the entries' file names.
         static_key: anything hashable and `repr`-stable that `fn` closes over and that changes
             its computation (node counts, option values).
+        store: False for a function whose computation the key cannot describe (it closes over
+            user code, e.g. a Python mass model): it is then always the plain `jax.jit`, and
+            `prefetch` does nothing.
     """
 
-    def __init__(self, fn: Callable, name: str, static_key: Hashable = ()):
+    def __init__(self, fn: Callable, name: str, static_key: Hashable = (), store: bool = True):
         self.fn = fn
         self.name = name
         self.static_key = static_key
+        self.store = store
         self.jitted = jax.jit(fn)
         self._calls: dict[tuple, tuple | Future] = {}     # signature -> (out_tree, compiled) or a prefetch
 
     def __call__(self, *args):
-        stored = _stored_call(args)
+        stored = _stored_call(args) if self.store else None
         if stored is None:
             return self.jitted(*args)
         leaves, signature = stored
@@ -133,9 +137,10 @@ class StoredJit:
                 values do not matter).
 
         The later call waits for the load instead of doing it. Nothing happens when the store
-        is off, under a trace, or for a signature this object has already loaded or prefetched.
+        is off, for an object made with `store=False`, under a trace, or for a signature this
+        object has already loaded or prefetched.
         """
-        stored = _stored_call(args)
+        stored = _stored_call(args) if self.store else None
         if stored is None or stored[1] in self._calls:
             return
         signature = stored[1]

@@ -16,6 +16,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import ArrayLike
 
+from .quadrature import node_sum
+
 __all__ = [
     "Soil",
     "Wheel",
@@ -234,7 +236,7 @@ def validate_inputs(wheel: Wheel, soil: Soil, load=None, slip=None, model=None) 
 def inputs_in_range(wheel: Wheel, soil: Soil, load, slip=None, model=None):
     """Per-lane boolean: every field inside its valid range (traceable).
 
-    The per-field checks are combined by one reduction (`_all_of`), not by a chain of `&`: XLA
+    The per-field checks are combined by one sum (a `dot`, `_all_of`), not by a chain of `&`: XLA
     copies an elementwise chain into every fusion that reads a value it guards (`canonicalize`
     guards every field), and in the optimiser's kernels those copies were most of the program
     (docs/performance.md, "Validity checks").
@@ -259,8 +261,6 @@ def _all_of(checks):
     """The lanes where every boolean of `checks` (broadcast together) holds: the count of failed
     checks as a product with a vector of ones (`quadrature.node_sum`), a `dot`, which XLA computes
     once; the `reduce` of `jnp.all` it rewrites into the chain of `and`s again."""
-    from .quadrature import node_sum
-
     failed = jnp.stack([~c for c in jnp.broadcast_arrays(*checks)], axis=-1).astype(jnp.result_type(float))
     return node_sum(failed) == 0
 

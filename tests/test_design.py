@@ -108,6 +108,14 @@ def test_mass_model_from_toml_and_user_function(tmp_path):
     assert data.mass is None and config.mass_fn is user_mass
     mass = jax.jit(lambda x, d: design_quantities(x, d, config)["wheel_mass"])(jnp.array([1.0, 0.3, 0.75]), data)
     assert float(mass) == pytest.approx(2.0 + 40.0 * 1.0 * 0.3, rel=1e-15)
+    # Its kernels are never stored (the key cannot describe user code), and prefetching them,
+    # as size_wheel.py and a robust warm-up do, is a no-op rather than an error.
+    fwd.prefetch_values(custom, OPTIONS)
+    from flexwheel_jax.design.optimizer import _Runner
+    runner = _Runner(custom, OPTIONS)
+    assert runner.kernel.store is False
+    runner.prefetch()
+    assert runner.kernel._calls == {}
 
 
 def test_mass_model_parameters_reach_the_optimiser():

@@ -128,6 +128,17 @@ def test_a_prefetched_kernel_loads_in_the_background_and_the_call_uses_it(store)
     np.testing.assert_array_equal(out["value"], 3.0 * x ** 2)
 
 
+def test_a_kernel_made_with_store_false_is_the_plain_jit(store):
+    """store=False (a closure over user code the key cannot describe): no entry is written or
+    read, and `prefetch` does nothing, with the store on."""
+    stored = kernel_store.StoredJit(_counting([]), "pair", store=False)
+    stored.prefetch(Pair(jnp.asarray(3.0)), jnp.ones(4))
+    assert stored._calls == {}
+    out = stored(Pair(jnp.asarray(3.0)), jnp.ones(4))
+    np.testing.assert_array_equal(out["value"], 3.0)
+    assert list(store.iterdir()) == [] and stored._calls == {}
+
+
 def test_a_prefetch_exports_a_missing_entry_off_the_main_thread(store):
     threads = []
 

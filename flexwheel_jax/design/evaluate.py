@@ -106,12 +106,11 @@ class ModelConfig:
     mass_fn: Optional[Callable] = None
 
 
-def stored_kernel(fn: Callable, name: str, config: ModelConfig, static_key: tuple = ()) -> Callable:
+def stored_kernel(fn: Callable, name: str, config: ModelConfig, static_key: tuple = ()) -> StoredJit:
     """`jax.jit(fn)` whose lowered kernels persist between processes (`kernel_store.StoredJit`), unless
-    the problem's mass model is a Python function (its code is not part of the store's key)."""
-    if config.mass_fn is not None:
-        return jax.jit(fn)
-    return StoredJit(fn, name, static_key=(config.nodes,) + tuple(static_key))
+    the problem's mass model is a Python function (its code is not part of the store's key: the
+    kernel is then the plain `jax.jit`, and its `prefetch` does nothing)."""
+    return StoredJit(fn, name, static_key=(config.nodes,) + tuple(static_key), store=config.mass_fn is None)
 
 
 def prepare(problem: Problem, objective_scale: float = 1.0, nodes: int = DEFAULT_NODES,

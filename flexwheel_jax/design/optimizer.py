@@ -512,10 +512,9 @@ def prefetch_values(problem: Problem, options: Optional[Options] = None) -> None
     """Start loading (or compiling) the values-only kernel of `evaluate_values` and of
     `evaluate_designs(..., kernel="values")` in a background thread, for batches of
     `VALUE_CHUNK` designs or more (`kernel_store.StoredJit.prefetch`; nothing happens when the
-    exported-kernel store is off)."""
+    exported-kernel store is off, or for a Python mass model)."""
     kernel, data = _value_kernel(problem, options or Options())
-    if hasattr(kernel, "prefetch"):
-        kernel.prefetch(np.zeros((VALUE_CHUNK, 3), data.lower.dtype), data)
+    kernel.prefetch(np.zeros((VALUE_CHUNK, 3), data.lower.dtype), data)
 
 
 def _in_chunks(kernel: Callable, z: np.ndarray, data, progress: bool = False,
