@@ -14,12 +14,16 @@ shear integral is taken in closed form.
 
 How the arcs are evaluated (the fast path is this same code, see docs/performance.md):
 
-* Both arcs of the contact share one node array (front AB nodes, then rear CD nodes;
-  `ContactRule`, `contact_sums`), and all integrals share those nodes: per node, two `exp`
-  (the Bekker power and the Janosi factor), a polynomial sine and a square root for the half
-  angle u/2 <= pi/4 (`geometry.sin_small`), a short series for the logarithm of the gap
-  relative to its edge value (`_log_near_one`), and arithmetic. The cosines and sines of the
-  arc ends are algebraic in the heights (`geometry.edge_from_height`).
+* Each arc has a node array of its own (`ContactRule`, `contact_sums`), and all integrals of an
+  arc share its nodes: per node, two `exp` (the Bekker power and the Janosi factor), a
+  polynomial sine and a square root for the half angle u/2 <= pi/4 (`geometry.sin_small`), a
+  short series for the logarithm of the gap relative to its edge value (`_log_near_one`), and
+  arithmetic. The cosines and sines of the arc ends are algebraic in the heights
+  (`geometry.edge_from_height`).
+* What XLA would recompute in every loop that reads it is computed once: the per-point values
+  (`_per_point`) and the half-angle sines and cosines (`_half_angle`), each through a `dot`
+  (`_computed_once`). The node angles' derivatives are a custom JVP (`_node_angles`): a few
+  products per node and tangent instead of the derivatives of the polynomial and the root.
 * The front arc, whose Janosi factor has a boundary layer at the entry edge (j/K ~ r L s/K
   reaches ~100 over the arc), uses the graded rule s = v^2 (`quadrature.FRONT_GRADING`) with
   `nodes` nodes; the rear and static arcs use the plain rule (p = 1) with nodes // 3
@@ -89,27 +93,24 @@ def arc_support(edge_cos, edge_sin, length, rule: ArcRule, modulus, radius, n) -
 
 
 class ContactRule(NamedTuple):
-    """One node set for several arcs side by side (front AB nodes first, then rear CD nodes).
+    """The node sets of the contact's two arcs.
 
     Attributes:
-        rule: the concatenated `ArcRule` (nodes, smooth and reduced singular weights of each arc).
-        front: (N,) NumPy 0/1 mask of the front-arc nodes (static).
+        front: the front arc AB's `ArcRule` (graded, `quadrature.FRONT_GRADING`).
+        rear: the rear arc CD's `ArcRule` (plain).
     """
 
-    rule: ArcRule
-    front: np.ndarray
+    front: ArcRule
+    rear: ArcRule
 
 
 def contact_rule(n, nodes: int, dtype) -> ContactRule:
-    """The contact AB + CD node set for the public node setting `nodes` (`quadrature.segment_nodes`).
+    """The contact AB + CD node sets for the public node setting `nodes` (`quadrature.segment_nodes`).
 
-    Front arc: graded rule (`quadrature.FRONT_GRADING`) with `nodes` nodes; rear arc: plain
-    rule. Nodes, smooth and reduced singular weights of the two arcs are concatenated.
+    Front arc: graded rule (`quadrature.FRONT_GRADING`) with `nodes` nodes; rear arc: plain rule.
     """
     front_nodes, rear_nodes, _ = segment_nodes(nodes)
-    front, rear = arc_rule(n, front_nodes, FRONT_GRADING, dtype), arc_rule(n, rear_nodes, 1, dtype)
-    rule = ArcRule(*(_side_by_side(getattr(front, f), getattr(rear, f)) for f in ArcRule._fields))
-    return ContactRule(rule, np.concatenate([np.ones(front_nodes), np.zeros(rear_nodes)]))
+    return ContactRule(arc_rule(n, front_nodes, FRONT_GRADING, dtype), arc_rule(n, rear_nodes, 1, dtype))
 
 
 def static_rule(n, nodes: int, dtype) -> ArcRule:
@@ -117,27 +118,20 @@ def static_rule(n, nodes: int, dtype) -> ArcRule:
     return arc_rule(n, segment_nodes(nodes)[2], 1, dtype)
 
 
-def _side_by_side(front, rear):
-    """Concatenate two (..., N_i) arrays along the node axis, broadcasting their batch dimensions."""
-    batch = jnp.broadcast_shapes(jnp.shape(front)[:-1], jnp.shape(rear)[:-1])
-    return jnp.concatenate([jnp.broadcast_to(x, batch + jnp.shape(x)[-1:]) for x in (front, rear)], axis=-1)
-
-
 class ContactSums(NamedTuple):
     """Signed sums over the nodes of a `ContactRule` (Pa·rad; rear arcs enter with rho = -1).
 
-    With a = sigma (normal stress) and tau (shear stress) integrated over each arc's angle:
-    normal_sin = sum_arcs rho int sigma sin t,  normal_cos = sum_arcs int sigma cos t,
-    shear_cos = sum_arcs int tau cos t,  shear = sum_arcs int tau,
-    shear_sin = sum_arcs rho int tau sin t.
-    For the contact AB + CD these are the bracketed sums of Eq. 25, 26, 31 and 36.
+    With sigma (normal stress) and tau (shear stress) integrated over each arc's angle:
+    normal_sin = sum_arcs rho int sigma sin t,  shear_cos = sum_arcs int tau cos t,
+    shear = sum_arcs int tau,  vertical = sum_arcs (int sigma cos t + rho int tau sin t).
+    For the contact AB + CD these are the bracketed sums of Eq. 26, 31, 36 and 25 (the vertical
+    balance needs only the sum of its two integrals, so they are taken as one).
     """
 
     normal_sin: Array
-    normal_cos: Array
     shear_cos: Array
     shear: Array
-    shear_sin: Array
+    vertical: Array
 
 
 def contact_sums(front_edge, rear_edge, slip, radius, modulus, n, c, tan_phi, K, front_offset, rear_offset,
@@ -160,34 +154,44 @@ def contact_sums(front_edge, rear_edge, slip, radius, modulus, n, c, tan_phi, K,
     `exp`: only its absolute accuracy matters in the integrals), a polynomial sine and a square
     root for the half angle, and arithmetic.
     """
-    rule, mask = contact.rule, contact.front
     slip, radius, modulus, n, c, tan_phi, K = map(jnp.asarray, (slip, radius, modulus, n, c, tan_phi, K))
     dtype = jnp.result_type(radius, modulus)
     # Floor of the edge values g_e: sqrt(tiny) keeps 1/g_e and its derivative 1/g_e^2 finite
     # at a zero-length arc (rebound 0), where 0 * inf would put NaN into gradients.
     floor = float(np.sqrt(np.finfo(dtype).tiny))
-    fe, re, (front_offset, rear_offset) = _per_point(front_edge, rear_edge, (front_offset, rear_offset), dtype=dtype)
-    cols = lambda front_value, rear_value: _blend(front_value, rear_value, mask)
-    edge_cos, edge_sin, length = cols(fe[0], re[0]), cols(fe[1], re[1]), cols(fe[2], re[2])
-    rho = jnp.asarray(2.0 * mask - 1.0, dtype)
-    points = _points(edge_cos, edge_sin, length, rule)
-    # Edge values g_e (per point and arc), floored for degenerate (zero-length) arcs.
-    edge_front = jnp.maximum(radius * fe[2] * fe[1], floor)
-    edge_rear = jnp.maximum(radius * re[2] * re[1], floor)
-    scale = cols(modulus * positive_power(edge_front, n), modulus * positive_power(edge_rear, n))
-    ratio = radius[..., None] * points.reduced_gap * cols(1.0 / edge_front, 1.0 / edge_rear)
-    sigma = scale * jnp.exp(n[..., None] * _log_near_one(ratio))
-    displacement = cols(front_offset, rear_offset) + rho * (radius[..., None] * (points.u + (1.0 - slip)[..., None] * points.sin_t))
-    mobilisation = 1.0 - jnp.exp(-displacement / K[..., None])
-    normal = (length * rule.singular) * sigma
-    shear = (length * rule.smooth) * (c[..., None] * mobilisation) + tan_phi[..., None] * (normal * mobilisation)
-    return ContactSums(
-        normal_sin=node_sum(rho * normal * points.sin_t),
-        normal_cos=node_sum(normal * points.cos_t),
-        shear_cos=node_sum(shear * points.cos_t),
-        shear=node_sum(shear),
-        shear_sin=node_sum(rho * shear * points.sin_t),
-    )
+    arcs = []
+    for (edge_cos, edge_sin, length), offset in ((front_edge, front_offset), (rear_edge, rear_offset)):
+        edge = jnp.maximum(radius * length * edge_sin, floor)
+        arcs.append((edge_cos, edge_sin, length, offset, modulus * positive_power(edge, n), 1.0 / edge))
+    front, rear = _per_point(*arcs, dtype=dtype)
+    shared = (radius, 1.0 - slip, c, tan_phi, 1.0 / K)
+    front = _arc_sums(*front, 1.0, *shared, n, contact.front)
+    rear = _arc_sums(*rear, -1.0, *shared, n, contact.rear)
+    return ContactSums(normal_sin=front[0] - rear[0], shear_cos=front[1] + rear[1], shear=front[2] + rear[2],
+                       vertical=front[3] + rear[3])
+
+
+def _arc_sums(edge_cos, edge_sin, length, offset, scale, inverse_edge, rho, radius, advance, c, tan_phi,
+              inverse_k, n, rule: ArcRule):
+    """(int sigma sin t, int tau cos t, int tau, int sigma cos t + rho int tau sin t) over one arc
+    (Pa·rad), rho = +1 on the front arc and -1 on the rear (the equations of `contact_sums`), from
+    per-point values: scale = k g_e^n (Pa), inverse_edge = 1/g_e (1/m), advance = 1 - i,
+    inverse_k = 1/K (1/m).
+
+    The arcs are evaluated on node arrays of their own, so per-point values broadcast along the
+    nodes as they are (on one shared array they needed a per-node blend, which XLA recomputes in
+    every loop that reads them, and for the derivatives in every tangent's: docs/performance.md).
+    """
+    col = lambda x: jnp.asarray(x)[..., None]
+    points = _points(col(edge_cos), col(edge_sin), col(length), rule)
+    ratio = col(radius) * points.reduced_gap * col(inverse_edge)
+    sigma = col(scale) * jnp.exp(col(n) * _log_near_one(ratio))
+    displacement = col(offset) + rho * (col(radius) * (points.u + col(advance) * points.sin_t))
+    mobilisation = 1.0 - jnp.exp(-displacement * col(inverse_k))
+    normal = (col(length) * rule.singular) * sigma
+    shear = (col(length) * rule.smooth) * (col(c) * mobilisation) + col(tan_phi) * (normal * mobilisation)
+    return (node_sum(normal * points.sin_t), node_sum(shear * points.cos_t), node_sum(shear),
+            node_sum(normal * points.cos_t + rho * (shear * points.sin_t)))
 
 
 @jax.custom_jvp
@@ -209,53 +213,88 @@ def _log_near_one(y):
 @_log_near_one.defjvp
 def _log_near_one_jvp(primals, tangents):
     (y,), (dy,) = primals, tangents
-    return _log_near_one(y), dy / jnp.maximum(y, 0.25)
+    return _log_near_one(y), dy * (1.0 / jnp.maximum(y, 0.25))
 
 
 def _per_point(*groups, dtype):
-    """The per-point values of `groups` (tuples of arrays), unchanged, through one `dot` with an
-    identity matrix, so that XLA computes them once per point and the per-node loops read them.
+    """The per-point values of `groups` (tuples of arrays), unchanged, through `_computed_once`, so
+    that XLA computes them once per point and the per-node loops read them.
 
-    Otherwise XLA fuses their arithmetic (the edge angles' cos, sin and lengths, the
-    displacement offsets) into every per-node loop that broadcasts them, and in forward mode
-    into each tangent's loops too. Exact: each output is x_k * 1 plus zeros (every value is
-    finite here: `edge_from_height` clamps, the lengths are floored at 0). Measured on the 64^3
-    benchmark sweep (best of 7, alternating runs): gradients with respect to (D, B, lam)
-    0.381-0.384 s -> 0.322-0.343 s, forward 0.094-0.095 s -> 0.087-0.090 s; forward values
-    identical, gradients to rounding (docs/performance.md).
+    Otherwise XLA fuses their arithmetic (the edge angles' cos, sin and lengths, the stress scales
+    and inverse edge values, the displacement offsets) into every per-node loop that broadcasts
+    them, and in forward mode into each tangent's loops too (docs/performance.md).
     """
     flat = [value for group in groups for value in group]
-    values = jnp.broadcast_arrays(*[jnp.asarray(value, dtype) for value in flat])
-    stacked = jnp.stack(values, axis=-1) @ jnp.eye(len(values), dtype=dtype)
-    out, start = [], 0
-    for group in groups:
-        out.append(tuple(stacked[..., start + j] for j in range(len(group))))
-        start += len(group)
-    return out
+    rows = iter(_computed_once(*jnp.broadcast_arrays(*[jnp.asarray(value, dtype) for value in flat])))
+    return [tuple(next(rows) for _ in group) for group in groups]
 
 
-def _blend(front_value, rear_value, mask):
-    """Per-node column of per-point values: front value on front nodes, rear value on rear nodes.
+def _computed_once(*values):
+    """`values` (arrays of one shape) unchanged, through one `dot` of an identity matrix with their
+    stack (one contiguous row each), so that XLA computes them once instead of inside every loop
+    that reads them: a `dot` is not fused into its consumers. Exact for finite values (x * 1 plus
+    zeros). Measured: docs/performance.md, "Gradient sweeps"."""
+    shape = values[0].shape
+    stacked = jnp.stack([v.reshape(-1) for v in values])
+    stacked = jnp.eye(len(values), dtype=stacked.dtype) @ stacked
+    return tuple(row.reshape(shape) for row in stacked)
 
-    Arithmetic (a * m + b * (1 - m) with constant 0/1 masks) rather than a concatenation or a
-    select, which keeps XLA's CPU loops vectorised.
-    """
-    m = jnp.asarray(mask, jnp.result_type(front_value, rear_value))
-    return jnp.asarray(front_value)[..., None] * m + jnp.asarray(rear_value)[..., None] * (1.0 - m)
+
+def _half_angle(u):
+    """(sin(u/2), cos(u/2)) for 0 <= u <= pi/2: `sin_small` and sqrt(1 - sin^2) (no cancellation),
+    computed once per node (`_computed_once`) rather than inside each loop that reads them (XLA
+    treats the polynomial as cheap and would recompute it in every loop; in forward mode, in every
+    tangent's). Their derivatives come from `_node_angles_jvp`."""
+    half_sin = sin_small(0.5 * u)
+    return _computed_once(half_sin, jnp.sqrt(1.0 - half_sin * half_sin))
 
 
 def _points(edge_cos, edge_sin, length, rule: ArcRule) -> ArcPoints:
     """`arc_points` for per-node columns of edge cos/sin and lengths (trailing node axis)."""
-    u = length * rule.s
-    half_sin = sin_small(0.5 * u)
-    half_cos = jnp.sqrt(1.0 - half_sin * half_sin)   # u/2 <= pi/4: no cancellation
+    return _node_angles(edge_cos, edge_sin, length, rule.s, rule.inv_s)
+
+
+@jax.custom_jvp
+def _node_angles(edge_cos, edge_sin, length, s, inv_s) -> ArcPoints:
+    """The `ArcPoints` of the nodes s_j (`s`, `inv_s` = 1/s_j: constants of the rule).
+
+    Derivatives (custom JVP, `_node_angles_jvp`) through the edge angle: the tangents of
+    (cos theta_e, sin theta_e) enter as d theta_e = cos theta_e d sin theta_e - sin theta_e d cos theta_e
+    (they are the cosine and sine of one angle wherever they come from: `geometry.edge_from_height`,
+    `geometry.edge_from_angle`), so each node's tangent is a few products with t = theta_e - u.
+    """
+    u = length * s
+    half_sin, half_cos = _half_angle(u)
     sin_u = 2.0 * half_sin * half_cos
     cos_u = 1.0 - 2.0 * half_sin * half_sin
     cos_t = edge_cos * cos_u + edge_sin * sin_u
     sin_t = edge_sin * cos_u - edge_cos * sin_u
     # May round to a tiny negative number at a degenerate (zero-length) arc: `positive_power` clamps it.
-    reduced_gap = 2.0 * (half_sin * rule.inv_s) * (edge_sin * half_cos - edge_cos * half_sin)
+    reduced_gap = 2.0 * (half_sin * inv_s) * (edge_sin * half_cos - edge_cos * half_sin)
     return ArcPoints(length, u, cos_t, sin_t, reduced_gap, half_sin, half_cos)
+
+
+@_node_angles.defjvp
+def _node_angles_jvp(primals, tangents):
+    """With t = theta_e - u and u = L s_j: dt = d theta_e - s_j dL, d cos t = -sin t dt,
+    d sin t = cos t dt, d sin(u/2) = cos(u/2) du/2, d cos(u/2) = -sin(u/2) du/2, and
+        d(gap/s_j) = [(sin theta_e - sin t) d theta_e + sin t du] / s_j
+    with sin theta_e - sin t = 2 sin(u/2) cos(theta_e - u/2) in product form (no cancellation
+    at the nodes next to the edge, where s_j ~ 1e-5). The tangents of s and 1/s are ignored
+    (constants)."""
+    edge_cos, edge_sin, length, s, inv_s = primals
+    d_cos, d_sin, d_length = tangents[:3]
+    points = _node_angles(edge_cos, edge_sin, length, s, inv_s)
+    d_edge = edge_cos * d_sin - edge_sin * d_cos
+    d_u = d_length * s
+    d_t = d_edge - d_u
+    half_du = 0.5 * d_u
+    tangent = ArcPoints(length=d_length, u=d_u, cos_t=-points.sin_t * d_t, sin_t=points.cos_t * d_t,
+                        reduced_gap=(2.0 * (points.half_sin * inv_s)
+                                     * (edge_cos * points.half_cos + edge_sin * points.half_sin) * d_edge
+                                     + inv_s * points.sin_t * d_u),
+                        half_sin=points.half_cos * half_du, half_cos=-points.half_sin * half_du)
+    return points, tangent
 
 
 def front_displacement_at_flat(length, flat_cos, flat_sin, slip, radius):

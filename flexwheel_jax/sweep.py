@@ -32,7 +32,8 @@ inputs are replicated, outputs carry `NamedSharding(mesh, P("points"))`). Each d
    sinkages (`_along_slips`): one coarse Newton step instead of three, the same roots.
 
 Both stages run in batches inside one `jit` (`jax.lax.map` with `batch_size`): the traction
-stage in batches of `chunk_size` points (default 1024 on CPU, 65536 on GPU/TPU); on CPU the
+stage in batches of `chunk_size` points (default 1024 on CPU, 256 with gradients, 65536 on
+GPU/TPU); on CPU the
 stages with a per-point root iteration (the static balance; the "equilibrium" traction) in
 batches of at most 128 (`ITERATION_BATCH`), because a vmapped iteration runs until its
 slowest lane converges.
@@ -109,6 +110,10 @@ _MODEL_CHOICES = ("contact", "sinkage", "bulldozing", "tread")
 #: Points per device per batch, by JAX platform (bounds the working memory; see the module
 #: docstring). On CPU 64-8192 run equally fast (measured, 2 cores); GPUs want wide batches.
 DEFAULT_CHUNK_SIZE = {"cpu": 1024, "default": 65536}
+#: The same for a sweep with `gradients`: on CPU, batches of 256 keep the linearisation's per-node
+#: arrays in cache (64^3 benchmark grid, 3 inputs, 2 cores: kernel 233-242 ms at 256, 240-255 at
+#: 512, 251-261 at 1024, 290 at 2048; the forward sweep runs equally fast from 256 to 1024).
+GRADIENT_CHUNK_SIZE = {"cpu": 256, "default": 65536}
 #: Largest batch of the stages with a per-point root iteration (the static balance, and the
 #: traction of the "equilibrium" model), by platform: a vmapped while loop runs until its
 #: slowest lane has converged, so on CPU smaller batches waste fewer steps (measured on 2
@@ -583,7 +588,8 @@ def _prepare(wheel: Wheel, soil: Soil, load, axes: dict, model: Model, nodes: in
     if point_count >= 2**31:
         raise ValueError(f"sweep: {point_count} points exceed 2^31 - 1; split the grid")
     platform = devices[0].platform
-    chunk = _by_platform(DEFAULT_CHUNK_SIZE, platform) if chunk_size is None else int(chunk_size)
+    default_chunk = GRADIENT_CHUNK_SIZE if gradients else DEFAULT_CHUNK_SIZE
+    chunk = _by_platform(default_chunk, platform) if chunk_size is None else int(chunk_size)
     if chunk < 1:
         raise ValueError(f"sweep: chunk_size = {chunk_size} must be >= 1")
     iteration = min(chunk, _by_platform(ITERATION_BATCH, platform) or chunk)
@@ -657,7 +663,7 @@ def sweep(wheel: Wheel, soil: Soil, load: ArrayLike | None = None, /, *,
             values of those inputs when not swept (they may be axes).
         nodes: quadrature nodes on the front arc (rear and static arcs: `quadrature.segment_nodes`).
         chunk_size: points per device per batch (default `DEFAULT_CHUNK_SIZE`: 1024 on CPU,
-            65536 on accelerators); bounds the working memory to ~1 MB + 1.4 kB * chunk_size per
+            65536 on accelerators; with `gradients`, `GRADIENT_CHUNK_SIZE`: 256 on CPU); bounds the working memory to ~1 MB + 1.4 kB * chunk_size per
             device (float64, default nodes; see the module docstring). On CPU the iterative stages
             use batches of at most `ITERATION_BATCH` = 128.
         check: raise `ValueError` for values outside their valid range (default); with

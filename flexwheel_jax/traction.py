@@ -183,7 +183,7 @@ def _contact(static: StaticState, wheel: Wheel, soil: Soil, slip, sinkage, setup
         compaction=arm * sums.normal_sin,                                         # Eq. 26
         thrust=arm * sums.shear_cos + eq_width * flat,                             # Eq. 31
         torque=arm * radius * sums.shear + arm * setup.flat_cos * flat,            # Eq. 36
-        vertical=arm * (sums.normal_cos + sums.shear_sin) + static.flat_force,     # Eq. 25
+        vertical=arm * sums.vertical + static.flat_force,     # Eq. 25
     )
 
 
