@@ -155,7 +155,7 @@ def _setup(static: StaticState, wheel: Wheel, soil: Soil, nodes: int) -> _Setup:
 
 
 def _contact(static: StaticState, wheel: Wheel, soil: Soil, slip, sinkage, setup: _Setup):
-    """Contact forces for a trial dynamic sinkage z' (m): both arcs on one node array, plus BC in closed form."""
+    """Contact forces for a trial dynamic sinkage z' (m): both arcs (one node array each), plus BC in closed form."""
     radius = wheel.radius
     eq_width = wheel.equivalent_width
     k = static.modulus
