@@ -224,9 +224,9 @@ def _per_point(*groups, dtype):
     """The per-point values of `groups` (tuples of arrays), unchanged, through `_computed_once`, so
     that XLA computes them once per point and the per-node loops read them.
 
-    Otherwise XLA fuses their arithmetic (the edge angles' cos, sin and lengths, the stress scales
-    and inverse edge values, the displacement offsets) into every per-node loop that broadcasts
-    them, and in forward mode into each tangent's loops too (docs/performance.md).
+    Otherwise XLA fuses their arithmetic (the edge angles' cos, sin and lengths, the displacement
+    offsets) into every per-node loop that broadcasts them, and in forward mode into each
+    tangent's loops too (docs/performance.md, "What each optimisation bought").
     """
     flat = [value for group in groups for value in group]
     rows = iter(_computed_once(*jnp.broadcast_arrays(*[jnp.asarray(value, dtype) for value in flat])))
@@ -237,7 +237,7 @@ def _computed_once(*values):
     """`values` (arrays of one shape) unchanged, through one `dot` of an identity matrix with their
     stack (one contiguous row each), so that XLA computes them once instead of inside every loop
     that reads them: a `dot` is not fused into its consumers. Exact for finite values (x * 1 plus
-    zeros). Measured: docs/performance.md, "Gradient sweeps"."""
+    zeros). Measured: docs/performance.md, "What each optimisation bought"."""
     shape = values[0].shape
     stacked = jnp.stack([v.reshape(-1) for v in values])
     stacked = jnp.eye(len(values), dtype=stacked.dtype) @ stacked
