@@ -159,18 +159,19 @@ def contact_sums(front_edge, rear_edge, slip, radius, modulus, n, c, tan_phi, K,
     # Floor of the edge values g_e: sqrt(tiny) keeps 1/g_e and its derivative 1/g_e^2 finite
     # at a zero-length arc (rebound 0), where 0 * inf would put NaN into gradients.
     floor = float(np.sqrt(np.finfo(dtype).tiny))
-    fe, re, offsets = _per_point(front_edge, rear_edge, (front_offset, rear_offset), dtype=dtype)
-    # The stress scale k g_e^n and 1/g_e of each arc, from its edge value g_e (floored for a
-    # degenerate, zero-length arc). Computed after the `dot`: passing them through it too made
-    # every optimiser kernel ~20 % larger (the power's derivatives were copied into more loops),
-    # at no gain in speed.
-    front, rear = [], []
-    for (edge_cos, edge_sin, length), offset, arc in ((fe, offsets[0], front), (re, offsets[1], rear)):
+    fe, re, (fo, ro) = _per_point(front_edge, rear_edge, (front_offset, rear_offset), dtype=dtype)
+
+    def arc(edge_cos, edge_sin, length, offset):
+        # The arc's stress scale k g_e^n and 1/g_e from its edge value g_e (floored for a
+        # degenerate, zero-length arc). Computed after the `dot`: passing them through it too
+        # made every optimiser kernel ~20 % larger (the power's derivatives were copied into more
+        # loops), at no gain in speed.
         edge = jnp.maximum(radius * length * edge_sin, floor)
-        arc.extend((edge_cos, edge_sin, length, offset, modulus * positive_power(edge, n), 1.0 / edge))
+        return edge_cos, edge_sin, length, offset, modulus * positive_power(edge, n), 1.0 / edge
+
     shared = (radius, 1.0 - slip, c, tan_phi, 1.0 / K)
-    front = _arc_sums(*front, 1.0, *shared, n, contact.front)
-    rear = _arc_sums(*rear, -1.0, *shared, n, contact.rear)
+    front = _arc_sums(*arc(*fe, fo), 1.0, *shared, n, contact.front)
+    rear = _arc_sums(*arc(*re, ro), -1.0, *shared, n, contact.rear)
     return ContactSums(normal_sin=front[0] - rear[0], shear_cos=front[1] + rear[1], shear=front[2] + rear[2],
                        vertical=front[3] + rear[3])
 

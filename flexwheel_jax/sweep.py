@@ -33,10 +33,9 @@ inputs are replicated, outputs carry `NamedSharding(mesh, P("points"))`). Each d
 
 Both stages run in batches inside one `jit` (`jax.lax.map` with `batch_size`): the traction
 stage in batches of `chunk_size` points (default 1024 on CPU, 256 with gradients, 65536 on
-GPU/TPU); on CPU the
-stages with a per-point root iteration (the static balance; the "equilibrium" traction) in
-batches of at most 128 (`ITERATION_BATCH`), because a vmapped iteration runs until its
-slowest lane converges.
+GPU/TPU); on CPU the stages with a per-point root iteration (the static balance; the
+"equilibrium" traction) in batches of at most 128 (`ITERATION_BATCH`), because a vmapped
+iteration runs until its slowest lane converges.
 Batches are equal-sized (the block is padded by < 1 point per batch), so there is one loop
 body to compile. The working memory is therefore bounded independently of the grid size:
 
@@ -663,9 +662,10 @@ def sweep(wheel: Wheel, soil: Soil, load: ArrayLike | None = None, /, *,
             values of those inputs when not swept (they may be axes).
         nodes: quadrature nodes on the front arc (rear and static arcs: `quadrature.segment_nodes`).
         chunk_size: points per device per batch (default `DEFAULT_CHUNK_SIZE`: 1024 on CPU,
-            65536 on accelerators; with `gradients`, `GRADIENT_CHUNK_SIZE`: 256 on CPU); bounds the working memory to ~1 MB + 1.4 kB * chunk_size per
-            device (float64, default nodes; see the module docstring). On CPU the iterative stages
-            use batches of at most `ITERATION_BATCH` = 128.
+            65536 on accelerators; with `gradients`, `GRADIENT_CHUNK_SIZE`: 256 on CPU); bounds
+            the working memory to ~1 MB + 1.4 kB * chunk_size per device (float64, default
+            nodes; see the module docstring). On CPU the iterative stages use batches of at
+            most `ITERATION_BATCH` = 128.
         check: raise `ValueError` for values outside their valid range (default); with
             False they are flagged per point with `status.INVALID_INPUT` instead.
         gradients: names of inputs (any of `AXIS_NAMES`, swept or fixed) to differentiate every
