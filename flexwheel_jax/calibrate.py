@@ -49,6 +49,7 @@ import dataclasses
 import math
 import os
 from collections.abc import Mapping, Sequence
+from typing import NamedTuple
 
 import jax.numpy as jnp
 import numpy as np
@@ -400,8 +401,87 @@ def calibrate(data, wheel: Wheel, soil: Soil, load: float, params: Sequence[str]
     table = load_data(data)
     params, bounds = _check_params(params, bounds, table)
     present = [q for q in DATA_QUANTITIES if q in table]
-    rows = table["slip"].shape[0]
+    observed, measured = _observations(table, present, len(params))
+    scale_of = _residual_scales(present, observed, measured, scales)
+    scale_vec = np.array([scale_of.get(q, 1.0) for q in QUANTITIES])
+    start, transforms = _starting_point(params, bounds, wheel, soil, model, initial)
 
+    wheel0 = wheel.replace(**{p: start[p] for p in params if p in WHEEL_RANGES})
+    soil0 = soil.replace(**{p: start[p] for p in params if p in SOIL_RANGES})
+    model0 = model.replace(**{p: start[p] for p in params if p in MODEL_RANGES})
+    condition_wheel = wheel0.replace(**{c: table[c][np.isfinite(table[c])] for c in ("diameter", "width", "lug_height")
+                                        if c in table and np.any(np.isfinite(table[c]))})
+    loads = table["load"][np.isfinite(table["load"])] if "load" in table else np.asarray([])
+    validate_inputs(condition_wheel, soil0, np.concatenate([[float(load)], loads]), table["slip"], model0)
+    vectors = _row_vectors(table, wheel0, soil0, float(load), model0)
+    index = np.array([_INDEX[p] for p in params])
+    dtype = jnp.result_type(float)
+
+    def evaluate(u: np.ndarray) -> _Evaluation:
+        """Scaled residuals (m,), their Jacobian w.r.t. u (m, k) and w.r.t. p (m, k), status."""
+        p = np.array([transforms[name].value(x) for name, x in zip(params, u)])
+        v = vectors.copy()
+        v[:, index] = p
+        sens = sensitivity_rows(jnp.asarray(v, dtype), model, nodes)
+        y = np.asarray(sens.value, float)
+        jac = np.asarray(sens.derivative, float)[:, :, index]          # (rows, 3, k) dy/dp
+        r = np.where(observed, (y - measured) / scale_vec, 0.0)[observed]
+        jp = (jac / scale_vec[None, :, None])[observed]                 # (m, k)
+        ju = jp * np.array([transforms[name].slope(x) for name, x in zip(params, u)])[None, :]
+        return _Evaluation(u, r, ju, jp, y, np.asarray(sens.status), p, 0.5 * float(r @ r))
+
+    first = evaluate(np.array([transforms[p].inverse(start[p]) for p in params]))
+    if np.any(first.status):
+        raise ValueError(_failed_rows_message(first.status, table, "calibrate (at the starting parameters)"))
+    fit = _levenberg_marquardt(evaluate, first, max_iterations, xtol, ftol, gtol)
+    point = fit.point
+    m, k = point.r.shape[0], len(params)
+    dof = m - k
+    s2 = 2.0 * point.cost / dof
+    cov, correlation, condition, singular = _covariance(point.jp, s2)
+    message = fit.message + ("; J^T J is singular: some parameters are not identifiable from these data"
+                             if singular else "")
+    stderr_vec = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    values = {name: float(v) for name, v in zip(params, point.p)}
+    residuals, mre, rms = _fit_errors(present, observed, measured, point.y)
+
+    return CalibrationResult(
+        values=values,
+        stderr={name: float(e) for name, e in zip(params, stderr_vec)},
+        initial={name: float(start[name]) for name in params},
+        mean_relative_error=mre,
+        rms_error=rms,
+        covariance=cov,
+        correlation=correlation,
+        parameters=params,
+        bounds=bounds,
+        at_bound=_at_bounds(params, bounds, values, start),
+        scales=scale_of,
+        residuals=residuals,
+        predicted={q: point.y[:, QUANTITIES.index(q)] for q in QUANTITIES},
+        data=table,
+        row_status=point.status,
+        cost=point.cost,
+        sigma=math.sqrt(s2),
+        observations=m,
+        dof=dof,
+        iterations=fit.iterations,
+        converged=fit.converged,
+        message=message,
+        condition_number=condition,
+        history=fit.history,
+        wheel=wheel.replace(**{n: values[n] for n in params if n in WHEEL_RANGES}),
+        soil=soil.replace(**{n: values[n] for n in params if n in SOIL_RANGES}),
+        load=float(load),
+        model=model.replace(**{n: values[n] for n in params if n in MODEL_RANGES}),
+    )
+
+
+def _observations(table, present, parameter_count: int) -> tuple[np.ndarray, np.ndarray]:
+    """(observed, measured): (rows, len(QUANTITIES)) masks of the measured cells and their values
+    (0 where missing), in the units of each quantity. Raises when the observed values cannot
+    determine `parameter_count` parameters with a standard error."""
+    rows = table["slip"].shape[0]
     observed = np.zeros((rows, len(QUANTITIES)), bool)
     measured = np.zeros((rows, len(QUANTITIES)))
     for q in present:
@@ -409,10 +489,16 @@ def calibrate(data, wheel: Wheel, soil: Soil, load: float, params: Sequence[str]
         observed[:, k] = np.isfinite(table[q])
         measured[:, k] = np.where(observed[:, k], table[q], 0.0)
     count = int(observed.sum())
-    if count <= len(params):
-        raise ValueError(f"{count} observed values cannot determine {len(params)} parameters "
+    if count <= parameter_count:
+        raise ValueError(f"{count} observed values cannot determine {parameter_count} parameters "
                          f"with a standard error: need more observations than parameters")
+    return observed, measured
 
+
+def _residual_scales(present, observed, measured, scales) -> dict[str, float]:
+    """The residual scale s_q of each measured quantity (its unit): `scales[q]` if given, else the
+    RMS of its measured values. Raises on a scale that is not finite and > 0, or on scales for
+    quantities that are not `DATA_QUANTITIES`."""
     scale_of = {}
     for q in present:
         k = QUANTITIES.index(q)
@@ -428,8 +514,14 @@ def calibrate(data, wheel: Wheel, soil: Soil, load: float, params: Sequence[str]
         unknown = sorted(set(scales) - set(DATA_QUANTITIES))
         if unknown:
             raise ValueError(f"scales given for {unknown}; quantities are {tuple(DATA_QUANTITIES)}")
-    scale_vec = np.array([scale_of.get(q, 1.0) for q in QUANTITIES])
+    return scale_of
 
+
+def _starting_point(params, bounds, wheel: Wheel, soil: Soil, model: Model, initial):
+    """(start, transforms): each fitted parameter's starting value (its field's, or `initial`'s),
+    moved just inside its bounds, and the `_Transform` of its bounded range. Raises on initial
+    values of parameters that are not fitted and on starting values that are not finite or lie
+    outside their bounds."""
     owner = lambda p: wheel if p in WHEEL_RANGES else soil if p in SOIL_RANGES else model
     start = {p: float(getattr(owner(p), p)) for p in params}
     if initial is not None:
@@ -446,44 +538,53 @@ def calibrate(data, wheel: Wheel, soil: Soil, load: float, params: Sequence[str]
             raise ValueError(f"starting value {p} = {start[p]:g} is outside its bounds ({lo:g}, {hi:g})")
         transforms[p] = _Transform(lo, hi, scale=max(abs(start[p]), 1.0), origin=start[p])
         start[p] = transforms[p].interior(start[p])
+    return start, transforms
 
-    wheel0 = wheel.replace(**{p: start[p] for p in params if p in WHEEL_RANGES})
-    soil0 = soil.replace(**{p: start[p] for p in params if p in SOIL_RANGES})
-    model0 = model.replace(**{p: start[p] for p in params if p in MODEL_RANGES})
-    condition_wheel = wheel0.replace(**{c: table[c][np.isfinite(table[c])] for c in ("diameter", "width", "lug_height")
-                                        if c in table and np.any(np.isfinite(table[c]))})
-    loads = table["load"][np.isfinite(table["load"])] if "load" in table else np.asarray([])
-    validate_inputs(condition_wheel, soil0, np.concatenate([[float(load)], loads]), table["slip"], model0)
-    vectors = _row_vectors(table, wheel0, soil0, float(load), model0)
-    index = np.array([_INDEX[p] for p in params])
-    dtype = jnp.result_type(float)
 
-    def evaluate(u: np.ndarray):
-        """Scaled residuals (m,), their Jacobian w.r.t. u (m, k) and w.r.t. p (m, k), status."""
-        p = np.array([transforms[name].value(x) for name, x in zip(params, u)])
-        v = vectors.copy()
-        v[:, index] = p
-        sens = sensitivity_rows(jnp.asarray(v, dtype), model, nodes)
-        y = np.asarray(sens.value, float)
-        jac = np.asarray(sens.derivative, float)[:, :, index]          # (rows, 3, k) dy/dp
-        r = np.where(observed, (y - measured) / scale_vec, 0.0)[observed]
-        jp = (jac / scale_vec[None, :, None])[observed]                 # (m, k)
-        ju = jp * np.array([transforms[name].slope(x) for name, x in zip(params, u)])[None, :]
-        return r, ju, jp, y, np.asarray(sens.status), p
+class _Evaluation(NamedTuple):
+    """One evaluation of the calibration residuals at the unconstrained parameters `u`: scaled
+    residuals r (m,), their Jacobians with respect to u and to the parameters p (m, k), the
+    predicted rows y (rows, len(QUANTITIES)), the row status, p and the cost r.r / 2."""
 
-    u = np.array([transforms[p].inverse(start[p]) for p in params])
-    r, ju, jp, y, status, p = evaluate(u)
-    if np.any(status):
-        raise ValueError(_failed_rows_message(status, table, "calibrate (at the starting parameters)"))
-    cost = 0.5 * float(r @ r)
+    u: np.ndarray
+    r: np.ndarray
+    ju: np.ndarray
+    jp: np.ndarray
+    y: np.ndarray
+    status: np.ndarray
+    p: np.ndarray
+    cost: float
+
+
+class _Fit(NamedTuple):
+    """The end of `_levenberg_marquardt`: its last accepted evaluation, the cost after each
+    iteration (the first: the start's), iterations, converged and the stopping test's message."""
+
+    point: _Evaluation
+    history: list
+    iterations: int
+    converged: bool
+    message: str
+
+
+def _levenberg_marquardt(evaluate, point: _Evaluation, max_iterations: int, xtol: float, ftol: float,
+                         gtol: float) -> _Fit:
+    """Minimise r.r / 2 over u from `point` by Levenberg–Marquardt with Marquardt's diagonal
+    scaling and Nielsen's damping update (mu *= max(1/3, 1 - (2 rho - 1)^3) on a gain ratio rho > 0,
+    else mu *= nu, nu *= 2). `evaluate(u)` returns an `_Evaluation`; a step into rows the model
+    cannot represent has infinite cost. Stops on a zero residual, the gradient test (the largest
+    cosine between r and a column of J below gtol), the step test (|h| <= xtol (|u| + xtol)), the
+    cost test (actual and predicted reductions below ftol of the cost), a damping overflow, or
+    `max_iterations`."""
+    cost = point.cost
     history = [cost]
-    a = ju.T @ ju
+    a = point.ju.T @ point.ju
     mu = 1e-3 * float(np.max(np.diag(a))) if np.any(np.diag(a) > 0) else 1e-3
     nu = 2.0
     converged, message, iterations = False, f"reached max_iterations = {max_iterations}", 0
     for iterations in range(1, max_iterations + 1):
-        g = ju.T @ r
-        a = ju.T @ ju
+        g = point.ju.T @ point.r
+        a = point.ju.T @ point.ju
         column_norms = np.sqrt(np.diag(a))
         r_norm = math.sqrt(2.0 * cost)
         if cost == 0.0:
@@ -504,16 +605,15 @@ def calibrate(data, wheel: Wheel, soil: Soil, load: float, params: Sequence[str]
                 mu *= nu
                 nu *= 2.0
                 continue
-            u_new = u + h
-            r_new, ju_new, jp_new, y_new, status_new, p_new = evaluate(u_new)
-            cost_new = 0.5 * float(r_new @ r_new) if not np.any(status_new) else math.inf
+            trial = evaluate(point.u + h)
+            cost_new = trial.cost if not np.any(trial.status) else math.inf
             predicted = 0.5 * float(h @ (mu * d * h - g))
             rho = (cost - cost_new) / predicted if predicted > 0 else -1.0
-            small_step = float(np.linalg.norm(h)) <= xtol * (float(np.linalg.norm(u)) + xtol)
+            small_step = float(np.linalg.norm(h)) <= xtol * (float(np.linalg.norm(point.u)) + xtol)
             if rho > 0:
                 accepted = True
                 reduction = cost - cost_new
-                u, r, ju, jp, y, status, p, cost = u_new, r_new, ju_new, jp_new, y_new, status_new, p_new, cost_new
+                point, cost = trial, cost_new
                 mu *= max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
                 nu = 2.0
                 if small_step:
@@ -531,72 +631,45 @@ def calibrate(data, wheel: Wheel, soil: Soil, load: float, params: Sequence[str]
         history.append(cost)
         if converged or not accepted:
             break
+    return _Fit(point, history, iterations, converged, message)
 
-    m, k = r.shape[0], len(params)
-    dof = m - k
-    s2 = 2.0 * cost / dof
+
+def _covariance(jp: np.ndarray, s2: float) -> tuple[np.ndarray, np.ndarray, float, bool]:
+    """(covariance s^2 (J^T J)^-1 of the parameters, their correlation matrix, the condition number
+    of J^T J, singular): the pseudo-inverse where J^T J is singular (condition >= 1e14)."""
     a_p = jp.T @ jp
     eig = np.linalg.eigvalsh(a_p)
     condition = float(eig[-1] / eig[0]) if eig[0] > eig[-1] * 1e-300 else math.inf
-    if math.isfinite(condition) and condition < 1e14:
-        cov = s2 * np.linalg.inv(a_p)
-    else:
-        cov = s2 * np.linalg.pinv(a_p)
-        message += "; J^T J is singular: some parameters are not identifiable from these data"
+    singular = not (math.isfinite(condition) and condition < 1e14)
+    cov = s2 * (np.linalg.pinv(a_p) if singular else np.linalg.inv(a_p))
     stderr_vec = np.sqrt(np.maximum(np.diag(cov), 0.0))
     denom = np.outer(stderr_vec, stderr_vec)
-    correlation = np.where(denom > 0, cov / np.where(denom > 0, denom, 1.0), np.eye(k))
+    correlation = np.where(denom > 0, cov / np.where(denom > 0, denom, 1.0), np.eye(jp.shape[1]))
+    return cov, correlation, condition, singular
 
-    values = {name: float(v) for name, v in zip(params, p)}
+
+def _at_bounds(params, bounds, values, start) -> dict[str, bool]:
+    """Whether each fitted value lies at a bound: within 1e-6 of its bounded range, or of the
+    value's own size for one-sided bounds."""
     at_bound = {}
     for name in params:
         lo, hi = bounds[name]
-        # "at a bound": within 1e-6 of the bounded range, or of the value's own size for one-sided bounds
         span = hi - lo if math.isfinite(hi - lo) else max(abs(values[name]), abs(start[name]), 1e-300)
         at_bound[name] = bool(min(abs(values[name] - lo), abs(hi - values[name])) <= 1e-6 * span)
+    return at_bound
 
-    residuals, predicted_rows, mre, rms = {}, {}, {}, {}
+
+def _fit_errors(present, observed, measured, predicted) -> tuple[dict, dict, dict]:
+    """(residuals, mean relative errors, RMS errors) of each measured quantity: model - data per row
+    (NaN where not measured; the quantity's unit), mean |model - data| / |data| over its nonzero
+    measurements, and the RMS of model - data (the quantity's unit)."""
+    residuals, mre, rms = {}, {}, {}
     for q in present:
         kq = QUANTITIES.index(q)
         mask = observed[:, kq]
-        diff = y[:, kq] - measured[:, kq]
+        diff = predicted[:, kq] - measured[:, kq]
         residuals[q] = np.where(mask, diff, np.nan)
         rel_mask = mask & (measured[:, kq] != 0)
         mre[q] = float(np.mean(np.abs(diff[rel_mask]) / np.abs(measured[rel_mask, kq]))) if rel_mask.any() else math.nan
         rms[q] = float(np.sqrt(np.mean(diff[mask] ** 2))) if mask.any() else math.nan
-    for q in QUANTITIES:
-        predicted_rows[q] = y[:, QUANTITIES.index(q)]
-
-    fitted_wheel = wheel.replace(**{n: values[n] for n in params if n in WHEEL_RANGES})
-    fitted_soil = soil.replace(**{n: values[n] for n in params if n in SOIL_RANGES})
-    fitted_model = model.replace(**{n: values[n] for n in params if n in MODEL_RANGES})
-    return CalibrationResult(
-        values=values,
-        stderr={name: float(e) for name, e in zip(params, stderr_vec)},
-        initial={name: float(start[name]) for name in params},
-        mean_relative_error=mre,
-        rms_error=rms,
-        covariance=cov,
-        correlation=correlation,
-        parameters=params,
-        bounds=bounds,
-        at_bound=at_bound,
-        scales=scale_of,
-        residuals=residuals,
-        predicted=predicted_rows,
-        data=table,
-        row_status=status,
-        cost=cost,
-        sigma=math.sqrt(s2),
-        observations=m,
-        dof=dof,
-        iterations=iterations,
-        converged=converged,
-        message=message,
-        condition_number=condition,
-        history=history,
-        wheel=fitted_wheel,
-        soil=fitted_soil,
-        load=float(load),
-        model=fitted_model,
-    )
+    return residuals, mre, rms

@@ -104,6 +104,19 @@ def test_per_row_loads_and_a_single_quantity(clean):
     assert result.bounds["lam"] == (0.5, 0.9) and result.bounds["rebound"] == (0.0, 1.0)
 
 
+def test_a_parameter_the_data_cannot_see_is_reported_not_identifiable():
+    """lug_effect only acts on a Wong–Reece wheel with lugs: under the source model its Jacobian
+    column is zero, so J^T J is singular; the fit still ends (pseudo-inverse covariance) and says so."""
+    data = synthetic(WHEEL.replace(lam=0.68), SOIL)
+    result = calibrate(data, WHEEL, SOIL, LOAD, params=("lam", "lug_effect"))
+    assert result.converged, result.message
+    assert "J^T J is singular: some parameters are not identifiable" in result.message
+    assert not result.condition_number < 1e14
+    assert result.values["lam"] == pytest.approx(0.68, rel=1e-9)
+    assert result.values["lug_effect"] == result.initial["lug_effect"]
+    assert np.all(np.isfinite(result.covariance)) and np.all(np.isfinite(list(result.stderr.values())))
+
+
 @pytest.mark.parametrize("data, params, kwargs, message", [
     ({"slip": [0.1, 0.2], "drawbar_pull": [1.0, 2.0]}, ("lam", "radius"), {}, "unknown parameter"),
     ({"slip": [0.1, 0.2], "drawbar_pull": [1.0, 2.0]}, ("load",), {}, "unknown parameter"),
