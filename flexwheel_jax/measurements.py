@@ -55,6 +55,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import functools
 import math
 import os
 from typing import Any, Iterator
@@ -333,16 +334,58 @@ def read_single_wheel_tests(path: str | os.PathLike) -> SingleWheelTests:
             the message names the file, line, column, value and valid range.
     """
     name = os.fspath(path)
+    fail = functools.partial(_fail, name)
+    records = _read_records(name, fail)
+    header_line, columns = _header(records, fail)
+    rows = records[1:]
+    if not rows:
+        fail(f"no data rows after the header (line {header_line})")
 
-    def fail(message: str, line: int | None = None, column: str | tuple[str, ...] | None = None):
-        parts = [] if line is None else [f"line {line}"]
-        if isinstance(column, str):
-            parts.append(f"column {column!r}")
-        elif column:
-            parts.append(f"columns {' and '.join(map(repr, column))}")
-        where = ", ".join(parts)
-        raise MeasurementError(f"{name}: {where + ': ' if where else ''}{message}")
+    named = [c for c in columns if c]
+    extra_columns = [c for c in named if c not in REQUIRED_COLUMNS and c not in MEASURED_COLUMNS]
+    values: dict[str, list[float]] = {c: [] for c in (*_NUMERIC_REQUIRED, *MEASURED_COLUMNS)}
+    text: dict[str, list[str]] = {c: [] for c in (*_TEXT_COLUMNS, *extra_columns)}
+    lines: list[int] = []
+    for line, cells in rows:
+        row, short = _row_cells(line, cells, columns, header_line, fail)
+        for col in named:
+            cell = row[col]
+            if col in text:
+                if col in _TEXT_COLUMNS and not cell:
+                    fail("empty cell in a required column" + (
+                        f" (the row has only {len(cells)} cells)" if short else ""), line, col)
+                text[col].append(cell)
+            else:
+                values[col].append(_number(cell, col, line, len(cells) if short else None, fail))
+        _check_modulus(values["kc"][-1], values["kphi"][-1], values["wheel_width"][-1], line, fail)
+        lines.append(line)
 
+    arrays = {f: _readonly(np.asarray(values[c], dtype=np.float64))
+              for f, c in _FIELD_COLUMNS.items()}
+    arrays["phi"] = _readonly(np.deg2rad(arrays["phi"]))
+    return SingleWheelTests(
+        path=name,
+        dataset=tuple(text["dataset"]),
+        case=tuple(text["case"]),
+        lines=_readonly(np.asarray(lines, dtype=np.int64)),
+        extra={c: tuple(text[c]) for c in extra_columns},
+        **arrays,
+    )
+
+
+def _fail(name: str, message: str, line: int | None = None, column: str | tuple[str, ...] | None = None):
+    """Raise the `MeasurementError` "<file>: line L, column 'c': message" (the parts that are known)."""
+    parts = [] if line is None else [f"line {line}"]
+    if isinstance(column, str):
+        parts.append(f"column {column!r}")
+    elif column:
+        parts.append(f"columns {' and '.join(map(repr, column))}")
+    where = ", ".join(parts)
+    raise MeasurementError(f"{name}: {where + ': ' if where else ''}{message}")
+
+
+def _read_records(name: str, fail) -> list:
+    """The file's (line number, cells) records: blank and '#' comment lines left out."""
     if not os.path.exists(name):
         fail("file not found (expected a single-wheel test CSV, see "
              "flexwheel_jax.measurements for the schema)")
@@ -355,9 +398,14 @@ def read_single_wheel_tests(path: str | os.PathLike) -> SingleWheelTests:
         fail(f"not a UTF-8 text file ({exc.reason} at byte {exc.start})")
     except OSError as exc:
         fail(f"cannot read the file: {exc.strerror or exc}")
-
     if not records:
         fail("empty file: no header line (only blank or '#' comment lines, or nothing)")
+    return records
+
+
+def _header(records: list, fail) -> tuple[int, list[str]]:
+    """(line number, column names) of the header, the first record: no duplicate names, every
+    required and measured column present."""
     header_line, header = records[0]
     columns = [c.strip() for c in header]
     named = [c for c in columns if c]
@@ -374,78 +422,58 @@ def read_single_wheel_tests(path: str | os.PathLike) -> SingleWheelTests:
                         "(the column must be present; leave a cell empty where not measured)")
     if problems:
         fail(f"{'; '.join(problems)}; columns found: {', '.join(named) or '(none)'}", header_line)
-    rows = records[1:]
-    if not rows:
-        fail(f"no data rows after the header (line {header_line})")
+    return header_line, columns
 
-    extra_columns = [c for c in named if c not in REQUIRED_COLUMNS and c not in MEASURED_COLUMNS]
-    values: dict[str, list[float]] = {c: [] for c in (*_NUMERIC_REQUIRED, *MEASURED_COLUMNS)}
-    text: dict[str, list[str]] = {c: [] for c in (*_TEXT_COLUMNS, *extra_columns)}
-    lines: list[int] = []
 
-    for line, cells in rows:
-        if len(cells) > len(columns):
-            surplus = cells[len(columns):]
-            fail(f"{len(cells)} cells but the header (line {header_line}) has {len(columns)} "
-                 f"columns; extra cell(s) {surplus!r} after the last column {columns[-1]!r}",
-                 line)
-        n_cells = len(cells)
-        short = n_cells < len(columns)
-        cells = [c.strip() for c in cells] + [""] * (len(columns) - len(cells))
-        row = {col: cell for col, cell in zip(columns, cells) if col}
-        for col in columns:
-            if not col:
-                continue
-            cell = row[col]
-            if col in text:
-                if col in _TEXT_COLUMNS and not cell:
-                    fail("empty cell in a required column" + (
-                        f" (the row has only {n_cells} cells)" if short else ""), line, col)
-                text[col].append(cell)
-                continue
-            unit = COLUMN_UNITS[col]
-            if not cell:
-                if col in MEASURED_COLUMNS:
-                    values[col].append(math.nan)
-                    continue
-                fail(f"empty cell in a required column (expected a number in {unit})" + (
-                    f"; the row has only {n_cells} cells"
-                    if short else ""), line, col)
-            try:
-                value = float(cell)
-            except ValueError:
-                fail(f"{cell!r} is not a number (expected a number in {unit})", line, col)
-            if col in MEASURED_COLUMNS:
-                if math.isinf(value):
-                    fail(f"{cell!r} is not finite (leave the cell empty if not measured)",
-                         line, col)
-                values[col].append(value)
-                continue
-            if not math.isfinite(value):
-                fail(f"{cell!r} is not a finite number (expected {unit})", line, col)
-            rng = COLUMN_RANGES[col]
-            if col == "grouser_count" and not (value >= 0 and value.is_integer()):
-                fail(f"{cell} is not a non-negative integer (number of grousers; "
-                     "0 for a smooth wheel)", line, col)
-            if not _in_range(value, rng):
-                fail(f"{cell} is outside {_interval(rng)}", line, col)
-            values[col].append(value)
-        kc, kphi, width = values["kc"][-1], values["kphi"][-1], values["wheel_width"][-1]
-        modulus = kc / width + kphi
-        if not modulus > 0:
-            fail(f"Bekker modulus kc/wheel_width + kphi = {kc:g}/{width:g} + {kphi:g} = "
-                 f"{modulus:g} N/m^(n+2) must be > 0 (kc is too negative for this width)",
-                 line, ("kc", "kphi"))
-        lines.append(line)
+def _row_cells(line: int, cells: list, columns: list, header_line: int, fail) -> tuple[dict, bool]:
+    """({column: stripped cell} of one data row, short): a row shorter than the header is padded
+    with empty cells (short = True); a longer one is an error."""
+    if len(cells) > len(columns):
+        surplus = cells[len(columns):]
+        fail(f"{len(cells)} cells but the header (line {header_line}) has {len(columns)} "
+             f"columns; extra cell(s) {surplus!r} after the last column {columns[-1]!r}",
+             line)
+    short = len(cells) < len(columns)
+    cells = [c.strip() for c in cells] + [""] * (len(columns) - len(cells))
+    return {col: cell for col, cell in zip(columns, cells) if col}, short
 
-    arrays = {f: _readonly(np.asarray(values[c], dtype=np.float64))
-              for f, c in _FIELD_COLUMNS.items()}
-    arrays["phi"] = _readonly(np.deg2rad(arrays["phi"]))
-    return SingleWheelTests(
-        path=name,
-        dataset=tuple(text["dataset"]),
-        case=tuple(text["case"]),
-        lines=_readonly(np.asarray(lines, dtype=np.int64)),
-        extra={c: tuple(text[c]) for c in extra_columns},
-        **arrays,
-    )
+
+def _number(cell: str, col: str, line: int, short_cells: int | None, fail) -> float:
+    """The value of a numeric cell in `col`'s unit (`COLUMN_UNITS`): NaN for an empty measured cell;
+    a required cell must be a finite number in `COLUMN_RANGES` (grouser_count a non-negative
+    integer). `short_cells`: the row's cell count where it is shorter than the header (for the
+    message), else None."""
+    unit = COLUMN_UNITS[col]
+    if not cell:
+        if col in MEASURED_COLUMNS:
+            return math.nan
+        fail(f"empty cell in a required column (expected a number in {unit})" + (
+            f"; the row has only {short_cells} cells"
+            if short_cells is not None else ""), line, col)
+    try:
+        value = float(cell)
+    except ValueError:
+        fail(f"{cell!r} is not a number (expected a number in {unit})", line, col)
+    if col in MEASURED_COLUMNS:
+        if math.isinf(value):
+            fail(f"{cell!r} is not finite (leave the cell empty if not measured)",
+                 line, col)
+        return value
+    if not math.isfinite(value):
+        fail(f"{cell!r} is not a finite number (expected {unit})", line, col)
+    rng = COLUMN_RANGES[col]
+    if col == "grouser_count" and not (value >= 0 and value.is_integer()):
+        fail(f"{cell} is not a non-negative integer (number of grousers; "
+             "0 for a smooth wheel)", line, col)
+    if not _in_range(value, rng):
+        fail(f"{cell} is outside {_interval(rng)}", line, col)
+    return value
+
+
+def _check_modulus(kc: float, kphi: float, width: float, line: int, fail) -> None:
+    """The row's Bekker modulus kc/b + kphi (N/m^(n+2), Eq. 1's k) must be positive."""
+    modulus = kc / width + kphi
+    if not modulus > 0:
+        fail(f"Bekker modulus kc/wheel_width + kphi = {kc:g}/{width:g} + {kphi:g} = "
+             f"{modulus:g} N/m^(n+2) must be > 0 (kc is too negative for this width)",
+             line, ("kc", "kphi"))
