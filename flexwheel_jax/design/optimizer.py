@@ -197,42 +197,15 @@ def _kernel(config: ModelConfig, memory_size: int, path_length: int) -> Callable
             armijo = phi_t <= s["phi"] + 1e-4 * s["step"] * slope
             accept = first | (valid_t & armijo)
 
-            # L-BFGS direction at the accepted point (fresh memory if the pair has no curvature).
-            # optax's L-BFGS mixes int32 and int64 indices: allow standard promotion inside it.
-            with jax.numpy_dtype_promotion("standard"):
-                scaled, memory = lbfgs.update(g_t, s["lbfgs"], trial)
-                scaled_fresh, memory_fresh = lbfgs.update(g_t, lbfgs.init(trial), trial)
-            ds, dy = trial - s["v"], g_t - s["grad"]
-            curvature = jnp.dot(ds, dy) > 1e-12 * jnp.linalg.norm(ds) * jnp.linalg.norm(dy)
-            keep = (~first) & curvature & (jnp.dot(scaled, g_t) > 0)
-            direction = -jnp.where(keep, scaled, scaled_fresh) * free
-            memory = jax.tree_util.tree_map(lambda a, b: jnp.where(keep, a, b), memory, memory_fresh)
-            longest = jnp.max(jnp.abs(direction))
-            direction = direction * jnp.minimum(1.0, 0.5 / jnp.where(longest > 0, longest, 1.0))
-            gmax = jnp.max(jnp.abs(g_t))
-
-            # Backtracking (safeguarded quadratic interpolation) when the step is rejected.
-            curvature_term = 2.0 * (phi_t - s["phi"] - slope * s["step"])
-            quadratic = jnp.where(curvature_term > 0,
-                                  -slope * s["step"] ** 2 / jnp.where(curvature_term > 0, curvature_term, 1.0),
-                                  0.5 * s["step"])
-            shrunk = jnp.where(valid_t, jnp.clip(quadratic, 0.1 * s["step"], 0.5 * s["step"]), 0.25 * s["step"])
+            direction, memory, gmax = _lbfgs_direction(lbfgs, s, trial, g_t, free, first)
+            shrunk = _backtracked_step(s["phi"], s["step"], phi_t, slope, valid_t)
             v_scale = 1.0 + jnp.max(jnp.abs(s["v"]))
             stalled = (~accept) & (shrunk * jnp.max(jnp.abs(s["direction"])) <= 1e-14 * v_scale)
 
             it = jnp.where(accept, s["it"] + 1, s["it"])
             path = jnp.where(accept, s["path"].at[jnp.clip(it, 0, path_length - 1)].set(design(trial)), s["path"])
 
-            # sin^2 has a spurious stationary point on each bound (dz/dv = 0): a free variable that
-            # sits on a bound while dPhi/dz points into the box is moved inside (z = 1e-3 from the
-            # bound) and the iteration restarts there (at most `_MAX_KICKS` times per solve).
-            z_t = jnp.sin(trial) ** 2
-            stuck_low = (z_t < 1e-6) & (gz_t < -_KICK_GRADIENT)
-            stuck_high = (z_t > 1.0 - 1e-6) & (gz_t > _KICK_GRADIENT)
-            stuck = (stuck_low | stuck_high) & (free > 0)
-            kick = accept & valid_t & jnp.any(stuck) & (s["kicks"] < _MAX_KICKS) & (max_iter > 0)
-            kicked_v = jnp.where(stuck_low, jnp.arcsin(jnp.sqrt(_KICK_Z)),
-                                 jnp.where(stuck_high, jnp.arcsin(jnp.sqrt(1.0 - _KICK_Z)), trial))
+            kick, kicked_v = _kick(trial, gz_t, free, accept, valid_t, s["kicks"], max_iter)
 
             # No measurable progress: the step and the merit change are at round-off level.
             no_progress = (~first & (jnp.abs(phi_t - s["phi"]) <= 1e-14 * (1.0 + jnp.abs(s["phi"])))
@@ -260,6 +233,50 @@ def _kernel(config: ModelConfig, memory_size: int, path_length: int) -> Callable
                            (memory_size, path_length))
     _KERNELS[key] = kernel
     return kernel
+
+
+def _lbfgs_direction(lbfgs, s, trial, g_t, free, first):
+    """(direction, L-BFGS memory, max |g|) at an accepted trial point v (of the optimiser loop's
+    state `s`): the L-BFGS direction -H g over the free variables, from fresh memory where the
+    pair (v - v_prev, g - g_prev) has no curvature or the direction is not a descent one, scaled
+    so that no variable moves by more than 0.5 (v is an angle: z = sin^2 v)."""
+    # optax's L-BFGS mixes int32 and int64 indices: allow standard promotion inside it.
+    with jax.numpy_dtype_promotion("standard"):
+        scaled, memory = lbfgs.update(g_t, s["lbfgs"], trial)
+        scaled_fresh, memory_fresh = lbfgs.update(g_t, lbfgs.init(trial), trial)
+    ds, dy = trial - s["v"], g_t - s["grad"]
+    curvature = jnp.dot(ds, dy) > 1e-12 * jnp.linalg.norm(ds) * jnp.linalg.norm(dy)
+    keep = (~first) & curvature & (jnp.dot(scaled, g_t) > 0)
+    direction = -jnp.where(keep, scaled, scaled_fresh) * free
+    memory = jax.tree_util.tree_map(lambda a, b: jnp.where(keep, a, b), memory, memory_fresh)
+    longest = jnp.max(jnp.abs(direction))
+    direction = direction * jnp.minimum(1.0, 0.5 / jnp.where(longest > 0, longest, 1.0))
+    return direction, memory, jnp.max(jnp.abs(g_t))
+
+
+def _backtracked_step(phi, step, phi_t, slope, valid_t):
+    """The next step length after a rejected trial: the minimiser of the quadratic through phi,
+    the slope and phi_t (safeguarded to [0.1, 0.5] of the step), a quarter step at an invalid point."""
+    curvature_term = 2.0 * (phi_t - phi - slope * step)
+    quadratic = jnp.where(curvature_term > 0,
+                          -slope * step ** 2 / jnp.where(curvature_term > 0, curvature_term, 1.0),
+                          0.5 * step)
+    return jnp.where(valid_t, jnp.clip(quadratic, 0.1 * step, 0.5 * step), 0.25 * step)
+
+
+def _kick(trial, gradient_z, free, accept, valid, kicks, max_iter):
+    """(kick, v after the kick) at an accepted (`accept`), valid trial point. sin^2 has a spurious
+    stationary point on each bound (dz/dv = 0): a free variable that sits on a bound while dPhi/dz
+    points into the box is moved inside (z = 1e-3 from the bound) and the iteration restarts there
+    (at most `_MAX_KICKS` times per solve)."""
+    z_t = jnp.sin(trial) ** 2
+    stuck_low = (z_t < 1e-6) & (gradient_z < -_KICK_GRADIENT)
+    stuck_high = (z_t > 1.0 - 1e-6) & (gradient_z > _KICK_GRADIENT)
+    stuck = (stuck_low | stuck_high) & (free > 0)
+    kick = accept & valid & jnp.any(stuck) & (kicks < _MAX_KICKS) & (max_iter > 0)
+    kicked_v = jnp.where(stuck_low, jnp.arcsin(jnp.sqrt(_KICK_Z)),
+                         jnp.where(stuck_high, jnp.arcsin(jnp.sqrt(1.0 - _KICK_Z)), trial))
+    return kick, kicked_v
 
 
 def _lbfgs_init(lbfgs, params):
