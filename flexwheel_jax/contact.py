@@ -22,7 +22,7 @@ How the arcs are evaluated (the fast path is this same code, see docs/performanc
   (`geometry.edge_from_height`).
 * What XLA would recompute in every loop that reads it is computed once: the per-point values
   (`_per_point`) and the half-angle sines and cosines (`_half_angle`), each through a `dot`
-  (`_computed_once`). The node angles' derivatives are a custom JVP (`_node_angles`): a few
+  (`computed_once`). The node angles' derivatives are a custom JVP (`_node_angles`): a few
   products per node and tangent instead of the derivatives of the polynomial and the root.
 * The front arc, whose Janosi factor has a boundary layer at the entry edge (j/K ~ r L s/K
   reaches ~100 over the arc), uses the graded rule s = v^2 (`quadrature.FRONT_GRADING`) with
@@ -49,7 +49,8 @@ from .soil_mechanics import positive_power
 
 __all__ = [
     "ArcPoints", "arc_points", "arc_support", "static_rule",
-    "ContactRule", "ContactSums", "contact_rule", "contact_sums", "front_displacement_at_flat", "flat_shear",
+    "ContactRule", "ContactSums", "computed_once", "contact_rule", "contact_sums", "front_displacement_at_flat",
+    "flat_shear",
 ]
 
 
@@ -222,7 +223,7 @@ def _log_near_one_jvp(primals, tangents):
 
 
 def _per_point(*groups, dtype):
-    """The per-point values of `groups` (tuples of arrays), unchanged, through `_computed_once`, so
+    """The per-point values of `groups` (tuples of arrays), unchanged, through `computed_once`, so
     that XLA computes them once per point and the per-node loops read them.
 
     Otherwise XLA fuses their arithmetic (the edge angles' cos, sin and lengths, the displacement
@@ -230,11 +231,11 @@ def _per_point(*groups, dtype):
     tangent's loops too (docs/performance.md, "What each optimisation bought").
     """
     flat = [value for group in groups for value in group]
-    rows = iter(_computed_once(*jnp.broadcast_arrays(*[jnp.asarray(value, dtype) for value in flat])))
+    rows = iter(computed_once(*jnp.broadcast_arrays(*[jnp.asarray(value, dtype) for value in flat])))
     return [tuple(next(rows) for _ in group) for group in groups]
 
 
-def _computed_once(*values):
+def computed_once(*values):
     """`values` (arrays of one shape) unchanged, through one `dot` of an identity matrix with their
     stack (one contiguous row each), so that XLA computes them once instead of inside every loop
     that reads them: a `dot` is not fused into its consumers. Exact for finite values (x * 1 plus
@@ -247,11 +248,11 @@ def _computed_once(*values):
 
 def _half_angle(u):
     """(sin(u/2), cos(u/2)) for 0 <= u <= pi/2: `sin_small` and sqrt(1 - sin^2) (no cancellation),
-    computed once per node (`_computed_once`) rather than inside each loop that reads them (XLA
+    computed once per node (`computed_once`) rather than inside each loop that reads them (XLA
     treats the polynomial as cheap and would recompute it in every loop; in forward mode, in every
     tangent's). Their derivatives come from `_node_angles_jvp`."""
     half_sin = sin_small(0.5 * u)
-    return _computed_once(half_sin, jnp.sqrt(1.0 - half_sin * half_sin))
+    return computed_once(half_sin, jnp.sqrt(1.0 - half_sin * half_sin))
 
 
 def _points(edge_cos, edge_sin, length, rule: ArcRule) -> ArcPoints:

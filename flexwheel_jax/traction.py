@@ -31,7 +31,7 @@ import numpy as np
 from jaxtyping import Array, ArrayLike
 
 from . import status as st
-from .contact import ContactRule, contact_rule, contact_sums, flat_shear, front_displacement_at_flat
+from .contact import ContactRule, computed_once, contact_rule, contact_sums, flat_shear, front_displacement_at_flat
 from .geometry import edge_from_height
 from .kernel_store import StoredJit
 from .model import Model, as_model, contact_family
@@ -175,6 +175,9 @@ def _contact(static: StaticState, wheel: Wheel, soil: Soil, slip, sinkage, setup
                         contact=setup.contact)
     flat_stress = k * safe_power(sinkage, soil.n)
     flat = flat_shear(flat_stress, at_flat, slip, static.flat_length, soil.c, tan_phi, soil.K)
+    # Read by two or more outputs each: computed once (`contact.computed_once`), not inside every
+    # output's fusion, and in forward mode every output's tangent (gradient sweeps: docs/performance.md).
+    flat, flat_stress = computed_once(*jnp.broadcast_arrays(flat, flat_stress))
     arm = eq_width * radius
     return dict(
         entry=entry,
@@ -337,17 +340,20 @@ def traction_from_static(static: StaticState, wheel: Wheel, soil: Soil, load, sl
                   if model.bulldozing == "source" else zero)
     tread = (_tread(wheel.width, wheel.lug_height, forces.surcharge, soil, terms["N_phi"])
              if model.tread == "source" else zero)
+    # Each read by drawbar pull and by its own output: computed once (as the flat shear in `_contact`).
+    bulldozing, tread, thrust, compaction = computed_once(*jnp.broadcast_arrays(
+        bulldozing, tread, forces.thrust, forces.compaction))
     return Traction(
         sinkage=forces.sinkage,
         entry_angle=entry.angle,
         exit_angle=forces.exit_angle,
         flat_angle=forces.flat_angle,
         deformation=forces.deformation,
-        thrust=forces.thrust,
+        thrust=thrust,
         tread_thrust=tread,
-        compaction_resistance=forces.compaction,
+        compaction_resistance=compaction,
         bulldozing_resistance=bulldozing,
-        drawbar_pull=forces.thrust + tread - forces.compaction - bulldozing,
+        drawbar_pull=thrust + tread - compaction - bulldozing,
         torque=forces.torque,
         vertical_force=forces.vertical,
         status=forces.status,
