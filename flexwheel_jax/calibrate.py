@@ -406,9 +406,7 @@ def calibrate(data, wheel: Wheel, soil: Soil, load: float, params: Sequence[str]
     scale_vec = np.array([scale_of.get(q, 1.0) for q in QUANTITIES])
     start, transforms = _starting_point(params, bounds, wheel, soil, model, initial)
 
-    wheel0 = wheel.replace(**{p: start[p] for p in params if p in WHEEL_RANGES})
-    soil0 = soil.replace(**{p: start[p] for p in params if p in SOIL_RANGES})
-    model0 = model.replace(**{p: start[p] for p in params if p in MODEL_RANGES})
+    wheel0, soil0, model0 = _with_values(wheel, soil, model, start)
     condition_wheel = wheel0.replace(**{c: table[c][np.isfinite(table[c])] for c in ("diameter", "width", "lug_height")
                                         if c in table and np.any(np.isfinite(table[c]))})
     loads = table["load"][np.isfinite(table["load"])] if "load" in table else np.asarray([])
@@ -438,11 +436,11 @@ def calibrate(data, wheel: Wheel, soil: Soil, load: float, params: Sequence[str]
     m, k = point.r.shape[0], len(params)
     dof = m - k
     s2 = 2.0 * point.cost / dof
-    cov, correlation, condition, singular = _covariance(point.jp, s2)
+    cov, stderr_vec, correlation, condition, singular = _covariance(point.jp, s2)
     message = fit.message + ("; J^T J is singular: some parameters are not identifiable from these data"
                              if singular else "")
-    stderr_vec = np.sqrt(np.maximum(np.diag(cov), 0.0))
     values = {name: float(v) for name, v in zip(params, point.p)}
+    fitted_wheel, fitted_soil, fitted_model = _with_values(wheel, soil, model, values)
     residuals, mre, rms = _fit_errors(present, observed, measured, point.y)
 
     return CalibrationResult(
@@ -470,11 +468,17 @@ def calibrate(data, wheel: Wheel, soil: Soil, load: float, params: Sequence[str]
         message=message,
         condition_number=condition,
         history=fit.history,
-        wheel=wheel.replace(**{n: values[n] for n in params if n in WHEEL_RANGES}),
-        soil=soil.replace(**{n: values[n] for n in params if n in SOIL_RANGES}),
+        wheel=fitted_wheel,
+        soil=fitted_soil,
         load=float(load),
-        model=model.replace(**{n: values[n] for n in params if n in MODEL_RANGES}),
+        model=fitted_model,
     )
+
+
+def _with_values(wheel: Wheel, soil: Soil, model: Model, values: Mapping[str, float]) -> tuple[Wheel, Soil, Model]:
+    """`wheel`, `soil` and `model` with the fitted parameters `values` ({name: value}) in the fields they own."""
+    pick = lambda ranges: {name: value for name, value in values.items() if name in ranges}
+    return wheel.replace(**pick(WHEEL_RANGES)), soil.replace(**pick(SOIL_RANGES)), model.replace(**pick(MODEL_RANGES))
 
 
 def _observations(table, present, parameter_count: int) -> tuple[np.ndarray, np.ndarray]:
@@ -576,8 +580,7 @@ def _levenberg_marquardt(evaluate, point: _Evaluation, max_iterations: int, xtol
     cosine between r and a column of J below gtol), the step test (|h| <= xtol (|u| + xtol)), the
     cost test (actual and predicted reductions below ftol of the cost), a damping overflow, or
     `max_iterations`."""
-    cost = point.cost
-    history = [cost]
+    history = [point.cost]
     a = point.ju.T @ point.ju
     mu = 1e-3 * float(np.max(np.diag(a))) if np.any(np.diag(a) > 0) else 1e-3
     nu = 2.0
@@ -586,8 +589,8 @@ def _levenberg_marquardt(evaluate, point: _Evaluation, max_iterations: int, xtol
         g = point.ju.T @ point.r
         a = point.ju.T @ point.ju
         column_norms = np.sqrt(np.diag(a))
-        r_norm = math.sqrt(2.0 * cost)
-        if cost == 0.0:
+        r_norm = math.sqrt(2.0 * point.cost)
+        if point.cost == 0.0:
             converged, message = True, "zero residual"
             iterations -= 1
             break
@@ -608,17 +611,17 @@ def _levenberg_marquardt(evaluate, point: _Evaluation, max_iterations: int, xtol
             trial = evaluate(point.u + h)
             cost_new = trial.cost if not np.any(trial.status) else math.inf
             predicted = 0.5 * float(h @ (mu * d * h - g))
-            rho = (cost - cost_new) / predicted if predicted > 0 else -1.0
+            rho = (point.cost - cost_new) / predicted if predicted > 0 else -1.0
             small_step = float(np.linalg.norm(h)) <= xtol * (float(np.linalg.norm(point.u)) + xtol)
             if rho > 0:
                 accepted = True
-                reduction = cost - cost_new
-                point, cost = trial, cost_new
+                reduction = point.cost - cost_new
+                point = trial
                 mu *= max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
                 nu = 2.0
                 if small_step:
                     converged, message = True, f"step test (xtol = {xtol:g})"
-                elif reduction <= ftol * (cost + reduction) and predicted <= ftol * (cost + reduction):
+                elif reduction <= ftol * (point.cost + reduction) and predicted <= ftol * (point.cost + reduction):
                     converged, message = True, f"cost test (ftol = {ftol:g})"
             else:
                 mu *= nu
@@ -628,15 +631,16 @@ def _levenberg_marquardt(evaluate, point: _Evaluation, max_iterations: int, xtol
                     message = (f"step test (xtol = {xtol:g})" if small_step
                                else "damping overflow: no decrease possible")
                     break
-        history.append(cost)
+        history.append(point.cost)
         if converged or not accepted:
             break
     return _Fit(point, history, iterations, converged, message)
 
 
-def _covariance(jp: np.ndarray, s2: float) -> tuple[np.ndarray, np.ndarray, float, bool]:
-    """(covariance s^2 (J^T J)^-1 of the parameters, their correlation matrix, the condition number
-    of J^T J, singular): the pseudo-inverse where J^T J is singular (condition >= 1e14)."""
+def _covariance(jp: np.ndarray, s2: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, bool]:
+    """(covariance s^2 (J^T J)^-1 of the parameters, their standard errors (the square roots of its
+    diagonal), their correlation matrix, the condition number of J^T J, singular): the
+    pseudo-inverse where J^T J is singular (condition >= 1e14)."""
     a_p = jp.T @ jp
     eig = np.linalg.eigvalsh(a_p)
     condition = float(eig[-1] / eig[0]) if eig[0] > eig[-1] * 1e-300 else math.inf
@@ -645,7 +649,7 @@ def _covariance(jp: np.ndarray, s2: float) -> tuple[np.ndarray, np.ndarray, floa
     stderr_vec = np.sqrt(np.maximum(np.diag(cov), 0.0))
     denom = np.outer(stderr_vec, stderr_vec)
     correlation = np.where(denom > 0, cov / np.where(denom > 0, denom, 1.0), np.eye(jp.shape[1]))
-    return cov, correlation, condition, singular
+    return cov, stderr_vec, correlation, condition, singular
 
 
 def _at_bounds(params, bounds, values, start) -> dict[str, bool]:

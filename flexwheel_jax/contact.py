@@ -231,15 +231,16 @@ def _per_point(*groups, dtype):
     tangent's loops too (docs/performance.md, "What each optimisation bought").
     """
     flat = [value for group in groups for value in group]
-    rows = iter(computed_once(*jnp.broadcast_arrays(*[jnp.asarray(value, dtype) for value in flat])))
+    rows = iter(computed_once(*[jnp.asarray(value, dtype) for value in flat]))
     return [tuple(next(rows) for _ in group) for group in groups]
 
 
 def computed_once(*values):
-    """`values` (arrays of one shape) unchanged, through one `dot` of an identity matrix with their
-    stack (one contiguous row each), so that XLA computes them once instead of inside every loop
-    that reads them: a `dot` is not fused into its consumers. Exact for finite values (x * 1 plus
-    zeros). Measured: docs/performance.md, "What each optimisation bought"."""
+    """`values` (arrays, broadcast to one shape) unchanged, through one `dot` of an identity matrix
+    with their stack (one contiguous row each), so that XLA computes them once instead of inside
+    every loop that reads them: a `dot` is not fused into its consumers. Exact for finite values
+    (x * 1 plus zeros). Measured: docs/performance.md, "What each optimisation bought"."""
+    values = jnp.broadcast_arrays(*values)
     shape = values[0].shape
     stacked = jnp.stack([v.reshape(-1) for v in values])
     stacked = jnp.eye(len(values), dtype=stacked.dtype) @ stacked

@@ -336,12 +336,11 @@ def read_single_wheel_tests(path: str | os.PathLike) -> SingleWheelTests:
     name = os.fspath(path)
     fail = functools.partial(_fail, name)
     records = _read_records(name, fail)
-    header_line, columns = _header(records, fail)
+    header_line, columns, named = _header(records, fail)
     rows = records[1:]
     if not rows:
         fail(f"no data rows after the header (line {header_line})")
 
-    named = [c for c in columns if c]
     extra_columns = [c for c in named if c not in REQUIRED_COLUMNS and c not in MEASURED_COLUMNS]
     values: dict[str, list[float]] = {c: [] for c in (*_NUMERIC_REQUIRED, *MEASURED_COLUMNS)}
     text: dict[str, list[str]] = {c: [] for c in (*_TEXT_COLUMNS, *extra_columns)}
@@ -403,9 +402,9 @@ def _read_records(name: str, fail) -> list:
     return records
 
 
-def _header(records: list, fail) -> tuple[int, list[str]]:
-    """(line number, column names) of the header, the first record: no duplicate names, every
-    required and measured column present."""
+def _header(records: list, fail) -> tuple[int, list[str], list[str]]:
+    """(line number, column names, the non-empty ones) of the header, the first record: no
+    duplicate names, every required and measured column present."""
     header_line, header = records[0]
     columns = [c.strip() for c in header]
     named = [c for c in columns if c]
@@ -422,7 +421,7 @@ def _header(records: list, fail) -> tuple[int, list[str]]:
                         "(the column must be present; leave a cell empty where not measured)")
     if problems:
         fail(f"{'; '.join(problems)}; columns found: {', '.join(named) or '(none)'}", header_line)
-    return header_line, columns
+    return header_line, columns, named
 
 
 def _row_cells(line: int, cells: list, columns: list, header_line: int, fail) -> tuple[dict, bool]:

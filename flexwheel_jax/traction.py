@@ -177,7 +177,7 @@ def _contact(static: StaticState, wheel: Wheel, soil: Soil, slip, sinkage, setup
     flat = flat_shear(flat_stress, at_flat, slip, static.flat_length, soil.c, tan_phi, soil.K)
     # Read by two or more outputs each: computed once (`contact.computed_once`), not inside every
     # output's fusion, and in forward mode every output's tangent (gradient sweeps: docs/performance.md).
-    flat, flat_stress = computed_once(*jnp.broadcast_arrays(flat, flat_stress))
+    flat, flat_stress = computed_once(flat, flat_stress)
     arm = eq_width * radius
     return dict(
         entry=entry,
@@ -186,7 +186,7 @@ def _contact(static: StaticState, wheel: Wheel, soil: Soil, slip, sinkage, setup
         compaction=arm * sums.normal_sin,                                         # Eq. 26
         thrust=arm * sums.shear_cos + eq_width * flat,                             # Eq. 31
         torque=arm * radius * sums.shear + arm * setup.flat_cos * flat,            # Eq. 36
-        vertical=arm * sums.vertical + static.flat_force,     # Eq. 25
+        vertical=arm * sums.vertical + static.flat_force,                          # Eq. 25
     )
 
 
@@ -341,8 +341,7 @@ def traction_from_static(static: StaticState, wheel: Wheel, soil: Soil, load, sl
     tread = (_tread(wheel.width, wheel.lug_height, forces.surcharge, soil, terms["N_phi"])
              if model.tread == "source" else zero)
     # Each read by drawbar pull and by its own output: computed once (as the flat shear in `_contact`).
-    bulldozing, tread, thrust, compaction = computed_once(*jnp.broadcast_arrays(
-        bulldozing, tread, forces.thrust, forces.compaction))
+    bulldozing, tread, thrust, compaction = computed_once(bulldozing, tread, forces.thrust, forces.compaction)
     return Traction(
         sinkage=forces.sinkage,
         entry_angle=entry.angle,
