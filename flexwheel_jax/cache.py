@@ -17,9 +17,13 @@ warm run skips tracing and lowering as well as compilation.
 `use_fast_compile_options()` (called by `optimize/size_wheel.py`, `flexwheel predict` and the
 test suite, never on import) asks XLA for cheaper compilation: its older loop emitters and LLVM
 at -O1 instead of -O2 (`FAST_COMPILE_FLAGS`). Same IEEE arithmetic (neither enables
-fast-math); a cold `size_wheel.py` run takes about 27 % less time. ``FLEXWHEEL_XLA_OPTIONS=default``
-keeps XLA's defaults. The library's sweeps, and the benchmark's throughput figures, use XLA's
-defaults unless a program calls it.
+fast-math); a cold `size_wheel.py` run takes about 27 % less time. With them on, the kernels a
+process runs once or a few times on a small batch (`kernel_store.StoredJit(..., one_shot=True)`:
+the padded traction tables of `fw.traction`, the model-form spread, `flexwheel predict`) compile
+with LLVM at -O0 (`ONE_SHOT_COMPILER_OPTIONS`, `one_shot_compiler_options`): half the compilation
+for a millisecond call that runs 1.2-3x longer (docs/performance.md, "Compile options").
+``FLEXWHEEL_XLA_OPTIONS=default`` keeps XLA's defaults. The library's sweeps, and the benchmark's
+throughput figures, use XLA's defaults unless a program calls it.
 """
 
 from __future__ import annotations
@@ -27,8 +31,9 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-__all__ = ["ENVIRONMENT_VARIABLE", "EXPORTED_SUBDIRECTORY", "FAST_COMPILE_FLAGS", "OPTIONS_VARIABLE", "cache_directory",
-           "enable_compilation_cache", "merged_xla_flags", "use_fast_compile_options"]
+__all__ = ["ENVIRONMENT_VARIABLE", "EXPORTED_SUBDIRECTORY", "FAST_COMPILE_FLAGS", "ONE_SHOT_COMPILER_OPTIONS",
+           "OPTIONS_VARIABLE", "cache_directory", "enable_compilation_cache", "merged_xla_flags",
+           "one_shot_compiler_options", "use_fast_compile_options"]
 
 #: The environment variable that moves (a path) or disables (off/0/none/false/empty) the cache.
 ENVIRONMENT_VARIABLE = "FLEXWHEEL_CACHE_DIR"
@@ -39,6 +44,11 @@ EXPORTED_SUBDIRECTORY = "exported"
 #: and LLVM at -O1. Kernels compile 1.15–2.1x faster and the optimiser's kernels run as fast
 #: (docs/performance.md, "Compile options").
 FAST_COMPILE_FLAGS = ("--xla_cpu_use_fusion_emitters=false", "--xla_backend_optimization_level=1")
+#: XLA options of the one-shot kernels (`one_shot_compiler_options`) under the fast compile
+#: options: LLVM at -O0. The same IEEE arithmetic; results may differ from -O1 in the last bits.
+ONE_SHOT_COMPILER_OPTIONS = {"xla_backend_optimization_level": 0}
+_LEVEL_FLAG = "--xla_backend_optimization_level"
+_FAST_OPTIONS_ON = False
 #: The environment variable that keeps XLA's default compile options (``default``).
 OPTIONS_VARIABLE = "FLEXWHEEL_XLA_OPTIONS"
 #: The oldest jaxlib these flags were checked with. XLA aborts the process on a flag it does not
@@ -122,11 +132,31 @@ def use_fast_compile_options() -> bool:
         return False
     given = os.environ.get("XLA_FLAGS", "")
     merged = merged_xla_flags(given)
+    global _FAST_OPTIONS_ON
     if merged == " ".join(given.split()):
-        return True                     # already given (by the user, or by a parent process)
+        _FAST_OPTIONS_ON = True         # already given (by the user, or by a parent process)
+        return True
     if xla_bridge.backends_are_initialized():
         warnings.warn("use_fast_compile_options: JAX's backend has already started, XLA's compile "
                       "options stay as they are; call it before the first computation", stacklevel=2)
         return False
     os.environ["XLA_FLAGS"] = merged
+    _FAST_OPTIONS_ON = True
     return True
+
+
+def one_shot_compiler_options() -> dict | None:
+    """XLA's options for a kernel that runs once or a few times on a small batch: `ONE_SHOT_COMPILER_OPTIONS`
+    (LLVM -O0) when this process uses the fast compile options (`use_fast_compile_options` returned
+    True) and ``XLA_FLAGS`` sets LLVM's level to theirs; None (the process's options) otherwise: in
+    a program that never asked for the fast options, and when the user chose another level.
+
+    Measured on the model-form spread's five traction kernels (64 lanes, one process each; ad-hoc
+    script): compilation 7.8 s at -O1, 3.8 s at -O0; a call 0.5-1.5 ms at -O1, 1.1-2.6 ms at -O0.
+    """
+    if not _FAST_OPTIONS_ON:
+        return None
+    levels = [flag.split("=", 1)[1] for flag in os.environ.get("XLA_FLAGS", "").split()
+              if flag.split("=")[0] == _LEVEL_FLAG]
+    ours = next(flag.split("=", 1)[1] for flag in FAST_COMPILE_FLAGS if flag.split("=")[0] == _LEVEL_FLAG)
+    return dict(ONE_SHOT_COMPILER_OPTIONS) if levels and levels[-1] == ours else None

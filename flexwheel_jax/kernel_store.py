@@ -16,7 +16,15 @@ again, and deleting the directory is always safe.
 `StoredJit.prefetch(*args)` loads (or exports and compiles) the entry for the arguments' shapes
 in a background thread, while the caller goes on: XLA releases the GIL while it deserializes
 or compiles, so a process that knows its next kernels loads them on both cores (a warm
-`flexwheel predict` loads its four model families' kernels two at a time).
+`flexwheel predict` loads its four model families' kernels two at a time). Tracing and
+lowering hold the GIL, so the prefetches trace one at a time, in the order they were asked
+for, each while the earlier ones compile: the first kernel asked for is ready first instead
+of sharing the interpreter with every other (a cold `size_wheel.py` traced its optimiser
+kernel in 7.3 s beside two other traces, against 2.6 s alone; docs/performance.md).
+
+A kernel made with ``one_shot=True`` (one that runs once or a few times on a small batch)
+compiles with `cache.one_shot_compiler_options()`: LLVM -O0 when the process uses the fast
+compile options, else the process's options.
 
 The store is on only after `enable(path)`, which `cache.enable_compilation_cache()` calls
 (the scripts and the command line, never the library on import). Off, or under a trace
@@ -26,9 +34,11 @@ numbers are the same either way (the same StableHLO, compiled by the same XLA).
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import hashlib
 import importlib.metadata
+import itertools
 import os
 import pickle
 import tempfile
@@ -105,15 +115,34 @@ class StoredJit:
         store: False for a function whose computation the key cannot describe (it closes over
             user code, e.g. a Python mass model): it is then always the plain `jax.jit`, and
             `prefetch` does nothing.
+        one_shot: True for a kernel that runs once or a few times on a small batch: it compiles
+            with `cache.one_shot_compiler_options()` (LLVM -O0 under the fast compile options).
     """
 
-    def __init__(self, fn: Callable, name: str, static_key: Hashable = (), store: bool = True):
+    def __init__(self, fn: Callable, name: str, static_key: Hashable = (), store: bool = True,
+                 one_shot: bool = False):
         self.fn = fn
         self.name = name
         self.static_key = static_key
         self.store = store
-        self.jitted = jax.jit(fn)
+        self.one_shot = one_shot
+        self._jitted: Callable | None = None
         self._calls: dict[tuple, tuple | Future] = {}     # signature -> (out_tree, compiled) or a prefetch
+
+    @property
+    def jitted(self) -> Callable:
+        """The plain `jax.jit` of `fn` (with this kernel's compiler options; made at its first use,
+        after the script has chosen its compile options)."""
+        if self._jitted is None:
+            self._jitted = jax.jit(self.fn, compiler_options=self._compiler_options())
+        return self._jitted
+
+    def _compiler_options(self) -> dict | None:
+        if not self.one_shot:
+            return None
+        from .cache import one_shot_compiler_options
+
+        return one_shot_compiler_options()
 
     def __call__(self, *args):
         stored = _stored_call(args) if self.store else None
@@ -148,10 +177,11 @@ class StoredJit:
         # key is made here, and the thread traces (when it exports) under this thread's settings.
         path = self._path(*signature)
         x64, promotion = jax.config.jax_enable_x64, jax.config.jax_numpy_dtype_promotion
+        turn = _TURNS.ticket()
 
         def load():
             with _enable_x64(x64), jax.numpy_dtype_promotion(promotion):
-                return self._load_or_export(*signature, path=path)
+                return self._load_or_export(*signature, path=path, turn=turn)
 
         self._calls[signature] = _loader().submit(load)
 
@@ -173,20 +203,58 @@ class StoredJit:
     def _path(self, in_tree, avals) -> Path:
         return _DIRECTORY / f"{self.name}-{self._key(in_tree, avals)}.exported"
 
-    def _load_or_export(self, in_tree, avals, path: Path | None = None) -> tuple:
+    def _load_or_export(self, in_tree, avals, path: Path | None = None, turn: int | None = None) -> tuple:
+        """(out_tree, compiled call) of one signature: the entry read from disk, or exported (traced
+        and lowered) and written; then compiled. `turn`: a prefetch's ticket (`_Turns`): its read
+        or export waits for the earlier prefetches' (a direct call's does not wait)."""
         path = path or self._path(in_tree, avals)
         specs = [jax.ShapeDtypeStruct(a.shape, a.dtype, weak_type=bool(getattr(a, "weak_type", False)))
                  for a in avals]
-        entry = _read(path)
-        if entry is None:
-            box: dict = {}
-            exported = jax.export.export(jax.jit(self._flat(in_tree, box)))(*specs)
-            entry = (box["out_tree"], exported)
-            _write(path, box["out_tree"], exported)
-        out_tree, exported = entry
+        with _TURNS.turn(turn):
+            entry = _read(path)
+            if entry is None:
+                box: dict = {}
+                exported = jax.export.export(jax.jit(self._flat(in_tree, box)))(*specs)
+                entry = (box["out_tree"], exported)
+                _write(path, box["out_tree"], exported)
+            out_tree, exported = entry
+            lowered = jax.jit(exported.call).lower(*specs)
         # Compiled here (the compilation cache's executable, when it has it), not at the first call,
-        # so that a prefetch does the whole load in its thread.
-        return out_tree, jax.jit(exported.call).lower(*specs).compile()
+        # so that a prefetch does the whole load in its thread. XLA releases the GIL meanwhile.
+        return out_tree, lowered.compile(self._compiler_options())
+
+
+class _Turns:
+    """First come, first served for the prefetches' GIL-bound steps (reading or exporting an entry,
+    lowering its call): a prefetch takes a ticket when it is asked for (`ticket`) and its load
+    runs that step when every earlier ticket's has run (`turn`). A direct call (ticket None) does
+    not wait. A ticket whose load never runs (cancelled at exit) is never waited for by a direct call."""
+
+    def __init__(self):
+        self._condition = threading.Condition()
+        self._tickets = itertools.count()
+        self._serving = 0
+
+    def ticket(self) -> int:
+        with self._condition:
+            return next(self._tickets)
+
+    @contextlib.contextmanager
+    def turn(self, ticket: int | None):
+        if ticket is None:
+            yield
+            return
+        with self._condition:
+            self._condition.wait_for(lambda: self._serving == ticket)
+        try:
+            yield
+        finally:
+            with self._condition:
+                self._serving += 1
+                self._condition.notify_all()
+
+
+_TURNS = _Turns()
 
 
 def _stored_call(args: tuple):
@@ -219,11 +287,13 @@ def _enable_x64(value: bool):
 
 
 def _loader() -> ThreadPoolExecutor:
-    """The background threads of `StoredJit.prefetch` (two: XLA's loads and compilations release
-    the GIL, and the machines this targets have two or more cores)."""
+    """The background threads of `StoredJit.prefetch`: three, so that one traces (the prefetches
+    trace one at a time, `_Turns`) while two compile (XLA releases the GIL while it compiles or
+    loads; the machines this targets have two or more cores). A cold `size_wheel.py`, alternating:
+    19.9 and 20.2 s with three, 21.9 and 21.6 s with two (docs/performance.md)."""
     global _LOADER
     if _LOADER is None:
-        _LOADER = ThreadPoolExecutor(max_workers=2, thread_name_prefix="kernel-store")
+        _LOADER = ThreadPoolExecutor(max_workers=3, thread_name_prefix="kernel-store")
         # At exit, drop the prefetches not yet started (a process that stops early, or is
         # interrupted, waits only for the ones running). Registered after the executor's own
         # hook, so it runs before that hook joins the threads.

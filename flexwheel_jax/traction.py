@@ -380,17 +380,20 @@ def traction_point(wheel: Wheel, soil: Soil, load, slip, model: Model | None = N
     return dataclasses.replace(result, status=result.status | jnp.where(ok, 0, st.INVALID_INPUT).astype(jnp.int32))
 
 
-_TRACTION_MAPS: dict[int, StoredJit] = {}
+_TRACTION_MAPS: dict[tuple[int, bool], StoredJit] = {}
 
 
-def _traction_map(nodes: int) -> StoredJit:
+def _traction_map(nodes: int, small: bool = False) -> StoredJit:
     """`traction_point` element-wise over broadcast inputs, one jitted kernel per node setting, whose
-    lowered kernels persist between processes when the scripts enable the store (`kernel_store`)."""
-    if nodes not in _TRACTION_MAPS:
-        _TRACTION_MAPS[nodes] = StoredJit(
+    lowered kernels persist between processes when the scripts enable the store (`kernel_store`).
+    `small`: the kernel of the padded small batches (`_small_batch`), a one-shot kernel (LLVM -O0
+    under the fast compile options, `cache.one_shot_compiler_options`)."""
+    key = (nodes, small)
+    if key not in _TRACTION_MAPS:
+        _TRACTION_MAPS[key] = StoredJit(
             lambda *args: broadcast_map(lambda w, s, l, i, m: traction_point(w, s, l, i, m, nodes), args),
-            "traction", static_key=nodes)
-    return _TRACTION_MAPS[nodes]
+            "traction", static_key=nodes, one_shot=small)
+    return _TRACTION_MAPS[key]
 
 
 #: Eager `traction` calls of at most this many points run as one padded batch of a few sizes.
@@ -454,7 +457,7 @@ def prefetch_traction(wheel: Wheel, soil: Soil, load: ArrayLike, slip: ArrayLike
     args = (wheel, soil, load, slip, model)
     batch = _small_batch(args) if is_concrete(*args) else None
     if batch is not None:
-        _traction_map(nodes).prefetch(*batch[0])
+        _traction_map(nodes, small=True).prefetch(*batch[0])
 
 
 def traction(wheel: Wheel, soil: Soil, load: ArrayLike, slip: ArrayLike, *,
@@ -487,9 +490,8 @@ def traction(wheel: Wheel, soil: Soil, load: ArrayLike, slip: ArrayLike, *,
     eager = check and concrete
     if eager:
         validate_inputs(*args)
-    kernel = _traction_map(nodes)
-    small = _small_batch_map(kernel, args) if concrete else None
-    result = kernel(*args) if small is None else small
+    small = _small_batch_map(_traction_map(nodes, small=True), args) if concrete else None
+    result = _traction_map(nodes)(*args) if small is None else small
     if eager:
         st.raise_for_status(result.status, f"traction ({model.label})")
     return result

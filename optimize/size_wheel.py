@@ -97,8 +97,11 @@ def main(argv=None) -> int:
     print(problem.describe())
     print()
 
+    # The kernels load in background threads, traced one at a time in this order and compiled side
+    # by side: the optimiser's first, so that it is ready first (kernel_store.StoredJit.prefetch).
+    fwd.prefetch_optimizer(problem, options)
     if problem.mission is None:
-        fwd.prefetch_model_spread(problem)      # its kernels load in the background, beside the optimiser's
+        fwd.prefetch_model_spread(problem)
     if plot_path is not None:               # queued after the spread's kernels: the figure comes last
         _import_in_background("matplotlib.pyplot")
         if _grid_kernel(problem) == "values":

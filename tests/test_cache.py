@@ -119,3 +119,20 @@ def test_scripts_and_the_cli_set_the_options_and_the_library_does_not():
     assert lines[0] == "None"
     assert lines[-1] == repr(" ".join(cache.FAST_COMPILE_FLAGS))
     assert "backend has already started" not in out.stderr
+
+
+def test_one_shot_kernels_compile_at_llvm_o0_only_under_the_fast_options(monkeypatch):
+    """`one_shot_compiler_options`: LLVM -O0 when the process asked for the fast options and XLA_FLAGS
+    carries their level; None in a program that never asked, or when the user chose another level."""
+    o0 = {"xla_backend_optimization_level": 0}
+    fast = " ".join(cache.FAST_COMPILE_FLAGS)
+    monkeypatch.delenv(cache.OPTIONS_VARIABLE, raising=False)
+    monkeypatch.setenv("XLA_FLAGS", fast)
+    monkeypatch.setattr(cache, "_FAST_OPTIONS_ON", False)
+    assert cache.one_shot_compiler_options() is None
+    assert cache.use_fast_compile_options() is True                # already in XLA_FLAGS: recorded as on
+    assert cache.one_shot_compiler_options() == o0
+    monkeypatch.setenv("XLA_FLAGS", cache.merged_xla_flags("--xla_backend_optimization_level=3"))
+    assert cache.one_shot_compiler_options() is None               # the user's level stays
+    monkeypatch.setenv("XLA_FLAGS", "")
+    assert cache.one_shot_compiler_options() is None               # no level given: XLA's default

@@ -213,3 +213,54 @@ def test_a_prefetch_keeps_the_callers_precision_context(store):
         kernel_store.StoredJit(lambda p, x: again.append(1) or fn(p, x), "pair")(*args)
         assert again == []                                         # read from the prefetch's entry
     np.testing.assert_allclose(out["value"], [0.0, 2.0, 8.0])
+
+
+def test_prefetches_take_their_turns_in_the_order_they_were_asked_for():
+    """`_Turns`: loads run their tracing step in ticket order, whatever order their threads start
+    in; a direct call (no ticket) does not wait for them."""
+    import contextlib
+
+    turns = kernel_store._Turns()
+    first, *later = [turns.ticket() for _ in range(4)]
+    order = []
+
+    def load(ticket):
+        with turns.turn(ticket):
+            order.append(ticket)
+
+    with contextlib.ExitStack() as holding:
+        holding.enter_context(turns.turn(first))                    # the first load is tracing
+        threads = [threading.Thread(target=load, args=(t,)) for t in reversed(later)]
+        for thread in threads:
+            thread.start()
+        with turns.turn(None):
+            order.append("direct")
+        assert order == ["direct"]                                  # the later tickets wait for the first
+    for thread in threads:
+        thread.join(timeout=60)
+    assert order == ["direct"] + later
+
+
+def test_a_one_shot_kernel_compiles_with_the_one_shot_options(store, monkeypatch):
+    """`one_shot=True` hands `cache.one_shot_compiler_options()` to XLA (the stored and the plain path);
+    other kernels keep the process's options. The padded small batches of `fw.traction` are one-shot."""
+    from jax._src import stages
+
+    from flexwheel_jax import cache
+
+    o0 = {"xla_backend_optimization_level": 0}
+    monkeypatch.setattr(cache, "one_shot_compiler_options", lambda: dict(o0))
+    seen = []
+    compile_ = stages.Lowered.compile
+    monkeypatch.setattr(stages.Lowered, "compile",
+                        lambda self, compiler_options=None, **kw: seen.append(compiler_options)
+                        or compile_(self, compiler_options, **kw))
+    x = jnp.linspace(0.0, 1.0, 3)
+    one_shot = kernel_store.StoredJit(_counting([]), "pair", one_shot=True)(Pair(jnp.asarray(2.0)), x)
+    kernel_store.StoredJit(_counting([]), "pair", static_key="other")(Pair(jnp.asarray(2.0)), x)
+    assert seen == [o0, None]
+    np.testing.assert_allclose(one_shot["value"], 2.0 * x ** 2, rtol=1e-15)
+    assert kernel_store.StoredJit(_counting([]), "pair", one_shot=True, store=False)._compiler_options() == o0
+    module = sys.modules["flexwheel_jax.traction"]
+    assert module._traction_map(fw.DEFAULT_NODES, small=True).one_shot
+    assert not module._traction_map(fw.DEFAULT_NODES).one_shot

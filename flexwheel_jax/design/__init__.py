@@ -16,7 +16,8 @@ Float64 is recommended: enable it with ``jax.config.update("jax_enable_x64", Tru
 """
 
 from .mass import DEFAULT_MASS_MODEL, MassModel, wheel_mass
-from .optimizer import Options, evaluate_designs, evaluate_values, optimize, prefetch_values, start_points, warm_up
+from .optimizer import (Options, evaluate_designs, evaluate_values, optimize, prefetch_optimizer, prefetch_values,
+                        start_points, warm_up)
 from .mission import MISSION_LIMITS, MISSION_OBJECTIVES, Mission, MissionCondition
 from .pareto import ParetoFront, hypervolume_2d, non_dominated, pareto_front
 from .problem import (CHANCE_LIMITS, DISPLAY_UNITS, MISSION_CHANCE_LIMITS, LIMIT_UNITS, LIMITS, OBJECTIVE_UNITS, OBJECTIVES, STATISTICS,
@@ -68,6 +69,7 @@ __all__ = [
     "load_problem",
     "model_spread",
     "prefetch_model_spread",
+    "prefetch_optimizer",
     "prefetch_values",
     "optimize",
     "problem_from_dict",

@@ -66,7 +66,8 @@ from .report import (DesignResult, bound_multipliers, display_objective, limit_m
 from .uncertainty import draw_samples
 from .verification import nominal_problem, prefetch_sample_outputs, sample_outputs, verify
 
-__all__ = ["Options", "evaluate_designs", "evaluate_values", "optimize", "prefetch_values", "start_points", "warm_up"]
+__all__ = ["Options", "evaluate_designs", "evaluate_values", "optimize", "prefetch_optimizer", "prefetch_values", "start_points",
+           "warm_up"]
 
 _INVALID_MERIT = 1.0e3
 _KICK_Z = 1e-3          # distance (scaled) a variable stuck on a bound is moved inside
@@ -389,6 +390,14 @@ class _Runner:
         measure = 0.5 * np.sum(np.maximum(g, 0.0) ** 2, axis=1)
         measure = np.where(np.asarray(out["valid"]) & self.real, measure, np.inf)
         return out, measure, np.max(np.maximum(g, 0.0), axis=1, initial=0.0)
+
+
+def prefetch_optimizer(problem: Problem, options: Optional[Options] = None) -> None:
+    """Start loading (or exporting and compiling) the optimiser's kernel for this problem's shape in
+    a background thread (`kernel_store.StoredJit.prefetch`); `warm_up` and `optimize` then wait for
+    it. Asked for before a script's other prefetches, it is traced first, alone (the prefetches
+    trace in the order they were asked for). Nothing happens when the kernel store is off."""
+    _Runner(problem, options or Options()).prefetch()
 
 
 def warm_up(problem: Problem, options: Optional[Options] = None) -> float:
