@@ -16,7 +16,7 @@ again, and deleting the directory is always safe.
 `StoredJit.prefetch(*args)` loads (or exports and compiles) the entry for the arguments' shapes
 in a background thread, while the caller goes on: XLA releases the GIL while it deserializes
 or compiles, so a process that knows its next kernels loads them on both cores (a warm
-`flexwheel predict` loads its four model families' kernels two at a time). Tracing and
+`flexwheel predict` loads its four model families' kernels side by side). Tracing and
 lowering hold the GIL, so the prefetches trace one at a time, in the order they were asked
 for, each while the earlier ones compile: the first kernel asked for is ready first instead
 of sharing the interpreter with every other (a cold `size_wheel.py` traced its optimiser
@@ -177,13 +177,11 @@ class StoredJit:
         # key is made here, and the thread traces (when it exports) under this thread's settings.
         path = self._path(*signature)
         x64, promotion = jax.config.jax_enable_x64, jax.config.jax_numpy_dtype_promotion
-        turn = _TURNS.ticket()
-
-        def load():
+        def load(turn):
             with _enable_x64(x64), jax.numpy_dtype_promotion(promotion):
                 return self._load_or_export(*signature, path=path, turn=turn)
 
-        self._calls[signature] = _loader().submit(load)
+        self._calls[signature] = _TURNS.submit(_loader(), load)
 
     def _key(self, in_tree, avals) -> str:
         """The entry's name on disk (module docstring: what it holds)."""
@@ -207,10 +205,10 @@ class StoredJit:
         """(out_tree, compiled call) of one signature: the entry read from disk, or exported (traced
         and lowered) and written; then compiled. `turn`: a prefetch's ticket (`_Turns`): its read
         or export waits for the earlier prefetches' (a direct call's does not wait)."""
-        path = path or self._path(in_tree, avals)
-        specs = [jax.ShapeDtypeStruct(a.shape, a.dtype, weak_type=bool(getattr(a, "weak_type", False)))
-                 for a in avals]
         with _TURNS.turn(turn):
+            path = path or self._path(in_tree, avals)
+            specs = [jax.ShapeDtypeStruct(a.shape, a.dtype, weak_type=bool(getattr(a, "weak_type", False)))
+                     for a in avals]
             entry = _read(path)
             if entry is None:
                 box: dict = {}
@@ -228,16 +226,43 @@ class _Turns:
     """First come, first served for the prefetches' GIL-bound steps (reading or exporting an entry,
     lowering its call): a prefetch takes a ticket when it is asked for (`ticket`) and its load
     runs that step when every earlier ticket's has run (`turn`). A direct call (ticket None) does
-    not wait. A ticket whose load never runs (cancelled at exit) is never waited for by a direct call."""
+    not wait. A ticket whose load will never run is given up (`skip`). Loads are submitted in
+    ticket order (`submit`) and the pool starts them in that order, so a load waits only for loads
+    that have started (a load cancelled at exit has a later ticket than every running one)."""
 
     def __init__(self):
         self._condition = threading.Condition()
         self._tickets = itertools.count()
         self._serving = 0
+        self._skipped: set[int] = set()
+        self._submitting = threading.Lock()
 
     def ticket(self) -> int:
         with self._condition:
             return next(self._tickets)
+
+    def submit(self, pool: ThreadPoolExecutor, load: Callable[[int], tuple]) -> Future:
+        """`load(ticket)` on the pool, with the next ticket. Taking the ticket and submitting are one
+        step, so that the pool starts the loads in ticket order (whichever thread asks for them)."""
+        with self._submitting:
+            ticket = self.ticket()
+            try:
+                return pool.submit(load, ticket)
+            except BaseException:       # e.g. at interpreter exit: no load will take this turn
+                self.skip(ticket)
+                raise
+
+    def skip(self, ticket: int) -> None:
+        """Give up `ticket` (its load will never run): the later ones do not wait for it."""
+        with self._condition:
+            self._skipped.add(ticket)
+            self._advance()
+
+    def _advance(self) -> None:
+        while self._serving in self._skipped:
+            self._skipped.discard(self._serving)
+            self._serving += 1
+        self._condition.notify_all()
 
     @contextlib.contextmanager
     def turn(self, ticket: int | None):
@@ -251,7 +276,7 @@ class _Turns:
         finally:
             with self._condition:
                 self._serving += 1
-                self._condition.notify_all()
+                self._advance()
 
 
 _TURNS = _Turns()

@@ -264,3 +264,25 @@ def test_a_one_shot_kernel_compiles_with_the_one_shot_options(store, monkeypatch
     module = sys.modules["flexwheel_jax.traction"]
     assert module._traction_map(fw.DEFAULT_NODES, small=True).one_shot
     assert not module._traction_map(fw.DEFAULT_NODES).one_shot
+
+
+def test_a_turn_that_will_never_be_taken_does_not_block_the_later_ones():
+    """A ticket given up (its submission failed, e.g. at exit) is skipped: the next load does not wait for it."""
+    turns = kernel_store._Turns()
+
+    class ClosedPool:
+        def submit(self, fn, *args):
+            raise RuntimeError("cannot schedule new futures after shutdown")
+
+    with pytest.raises(RuntimeError, match="after shutdown"):
+        turns.submit(ClosedPool(), lambda ticket: None)
+    entered = threading.Event()
+
+    def load():
+        with turns.turn(turns.ticket()):          # ticket 1: ticket 0 was given up
+            entered.set()
+
+    thread = threading.Thread(target=load)
+    thread.start()
+    thread.join(timeout=60)
+    assert entered.is_set()
