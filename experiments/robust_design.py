@@ -26,7 +26,6 @@ report names the limits that cannot be met together). Prints the comparison tabl
 from __future__ import annotations
 
 import json
-import time
 from pathlib import Path
 
 import jax

@@ -10,8 +10,6 @@ from __future__ import annotations
 import io
 from pathlib import Path
 
-import pytest
-
 from flexwheel_jax import cli
 from flexwheel_jax.status import MESSAGES, NO_STATIC_EQUILIBRIUM
 from flexwheel_jax.sensitivity import progress_bar
