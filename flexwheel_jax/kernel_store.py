@@ -177,6 +177,7 @@ class StoredJit:
         # key is made here, and the thread traces (when it exports) under this thread's settings.
         path = self._path(*signature)
         x64, promotion = jax.config.jax_enable_x64, jax.config.jax_numpy_dtype_promotion
+
         def load(turn):
             with _enable_x64(x64), jax.numpy_dtype_promotion(promotion):
                 return self._load_or_export(*signature, path=path, turn=turn)
