@@ -108,8 +108,13 @@ def merged_xla_flags(given: str, extra=FAST_COMPILE_FLAGS) -> str:
     """`given` (an ``XLA_FLAGS`` value) with each flag of `extra` appended unless `given` sets that
     flag already (the user's value wins)."""
     flags = given.split()
-    named = {flag.split("=")[0] for flag in flags}
-    return " ".join(flags + [flag for flag in extra if flag.split("=")[0] not in named])
+    named = {_flag_name(flag) for flag in flags}
+    return " ".join(flags + [flag for flag in extra if _flag_name(flag) not in named])
+
+
+def _flag_name(flag: str) -> str:
+    """``--name`` of an XLA flag ``--name=value``."""
+    return flag.split("=")[0]
 
 
 def use_fast_compile_options() -> bool:
@@ -156,7 +161,6 @@ def one_shot_compiler_options() -> dict | None:
     """
     if not _FAST_OPTIONS_ON:
         return None
-    levels = [flag.split("=", 1)[1] for flag in os.environ.get("XLA_FLAGS", "").split()
-              if flag.split("=")[0] == _LEVEL_FLAG]
-    ours = next(flag.split("=", 1)[1] for flag in FAST_COMPILE_FLAGS if flag.split("=")[0] == _LEVEL_FLAG)
-    return dict(ONE_SHOT_COMPILER_OPTIONS) if levels and levels[-1] == ours else None
+    levels = [flag for flag in os.environ.get("XLA_FLAGS", "").split() if _flag_name(flag) == _LEVEL_FLAG]
+    ours = [flag for flag in FAST_COMPILE_FLAGS if _flag_name(flag) == _LEVEL_FLAG]
+    return dict(ONE_SHOT_COMPILER_OPTIONS) if levels[-1:] == ours else None
