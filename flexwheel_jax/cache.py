@@ -30,9 +30,10 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import NoReturn
 
 __all__ = ["ENVIRONMENT_VARIABLE", "EXPORTED_SUBDIRECTORY", "FAST_COMPILE_FLAGS", "ONE_SHOT_COMPILER_OPTIONS",
-           "OPTIONS_VARIABLE", "cache_directory", "enable_compilation_cache", "merged_xla_flags",
+           "OPTIONS_VARIABLE", "cache_directory", "enable_compilation_cache", "exit_process", "merged_xla_flags",
            "one_shot_compiler_options", "use_fast_compile_options"]
 
 #: The environment variable that moves (a path) or disables (off/0/none/false/empty) the cache.
@@ -164,3 +165,37 @@ def one_shot_compiler_options() -> dict | None:
     levels = [flag for flag in os.environ.get("XLA_FLAGS", "").split() if _flag_name(flag) == _LEVEL_FLAG]
     ours = [flag for flag in FAST_COMPILE_FLAGS if _flag_name(flag) == _LEVEL_FLAG]
     return dict(ONE_SHOT_COMPILER_OPTIONS) if levels[-1:] == ours else None
+
+
+def exit_process(status: int | None) -> NoReturn:
+    """End the process of a script or of the command line with exit status `status` (None: 0),
+    without the interpreter's teardown.
+
+    What a normal exit does before that teardown still happens, in the same order: the threads'
+    exit hooks and the wait for the non-daemon threads (`threading._shutdown`: the kernel store
+    drops its queued loads and waits for the running ones, so that the cache entries they write
+    are whole), then the `atexit` functions (JAX's clean-up among them), then the standard
+    streams are flushed. What is skipped is the finalisation that follows: freeing every module
+    and object, the XLA executables among them. That took 0.3-0.45 s of a warm `size_wheel.py`
+    (about 3.2 s in all) and 0.2-0.35 s of a warm `flexwheel predict` (docs/performance.md).
+
+    A file the program left open and unflushed would lose its buffer, so only the entry points
+    call this (`optimize/size_wheel.py` and `flexwheel`), after their last write; never the
+    library, and never a `main()` that tests call in-process. Where this Python lacks the private
+    hooks it uses (`threading._shutdown`, `atexit._run_exitfuncs`), it is `sys.exit(status)`.
+    """
+    import atexit
+    import sys
+    import threading
+
+    shutdown, run_exit_functions = getattr(threading, "_shutdown", None), getattr(atexit, "_run_exitfuncs", None)
+    if shutdown is None or run_exit_functions is None or threading.current_thread() is not threading.main_thread():
+        sys.exit(status)
+    shutdown()
+    run_exit_functions()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (AttributeError, OSError, ValueError):     # closed, replaced or gone (a closed pipe)
+            pass
+    os._exit(0 if status is None else int(status))

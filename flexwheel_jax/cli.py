@@ -15,6 +15,7 @@ import argparse
 import json
 import math
 import sys
+from typing import NoReturn
 
 QUANTITIES = (
     ("sinkage", "sinkage", "mm", 1e3),
@@ -163,11 +164,20 @@ def _exit_status(out) -> int:
 
 
 def main(argv=None) -> int:
+    """The command line (`argv`: its arguments, default sys.argv[1:]); returns the exit status."""
     args = _parser().parse_args(argv)
     if args.command == "predict":
         return predict(args)
     return 2  # pragma: no cover
 
 
+def run() -> NoReturn:
+    """The `flexwheel` command: `main()`, then the process ends without the interpreter's teardown
+    (`cache.exit_process`: 0.2-0.35 s of a warm `flexwheel predict`)."""
+    from .cache import exit_process
+
+    exit_process(main())
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    run()

@@ -307,4 +307,6 @@ def _limit_grid(problem, ev, name):
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from flexwheel_jax.cache import exit_process
+
+    exit_process(main())        # without the interpreter's teardown (0.3-0.45 s of a warm run)

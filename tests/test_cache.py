@@ -9,7 +9,7 @@ from pathlib import Path
 
 import jax
 
-from flexwheel_jax import cache
+from flexwheel_jax import cache, kernel_store
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -136,3 +136,52 @@ def test_one_shot_kernels_compile_at_llvm_o0_only_under_the_fast_options(monkeyp
     assert cache.one_shot_compiler_options() is None               # the user's level stays
     monkeypatch.setenv("XLA_FLAGS", "")
     assert cache.one_shot_compiler_options() is None               # no level given: XLA's default
+
+
+def test_exit_process_runs_the_exit_hooks_flushes_and_keeps_the_status(tmp_path):
+    """`exit_process`: the non-daemon threads finish first, then the atexit functions run, then the
+    buffered output is flushed and the process ends with the status. A kernel-store load that has
+    started when it is called finishes and writes its entry whole."""
+    code = f"""
+import atexit, sys, threading, time
+import jax, jax.numpy as jnp
+from flexwheel_jax import cache, kernel_store
+kernel_store.enable({str(tmp_path)!r})
+started = threading.Event()
+def slow(x):
+    started.set()
+    time.sleep(0.5)
+    return jnp.sin(x) + 1.0
+kernel = kernel_store.StoredJit(slow, "exit-test")
+kernel.prefetch(jnp.zeros(3))
+started.wait(60)
+atexit.register(lambda: print("atexit ran"))
+threading.Thread(target=lambda: (time.sleep(0.3), print("thread done"))).start()
+sys.stdout.write("buffered, no newline")
+cache.exit_process(3)
+print("not reached")
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=300,
+                         env={**os.environ, "JAX_PLATFORMS": "cpu"})
+    assert out.returncode == 3, out.stderr
+    assert out.stdout.index("thread done") < out.stdout.index("atexit ran")
+    assert out.stdout.startswith("buffered, no newline") and "not reached" not in out.stdout
+    entries = list(tmp_path.glob("exit-test-*.exported"))
+    assert len(entries) == 1 and kernel_store._read(entries[0]) is not None
+
+
+def test_exit_process_off_the_main_thread_is_sys_exit():
+    import threading
+
+    raised = []
+
+    def worker():
+        try:
+            cache.exit_process(4)
+        except SystemExit as stop:
+            raised.append(stop.code)
+
+    thread = threading.Thread(target=worker)
+    thread.start()
+    thread.join()
+    assert raised == [4]

@@ -54,7 +54,6 @@ from typing import Any, Callable, Optional
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optax
 
 from ..quadrature import DEFAULT_NODES
 from .evaluate import (ModelConfig, functions_and_jacobian, placeholders, prepare, problem_rows, scaled_functions,
@@ -156,7 +155,6 @@ def _kernel(config: ModelConfig, memory_size: int, path_length: int) -> Callable
     key = (config, memory_size, path_length)
     if key in _KERNELS:
         return _KERNELS[key]
-    lbfgs = optax.scale_by_lbfgs(memory_size=memory_size)
 
     def merit(v, mu, rho, objective_weight, free, data):
         z = jnp.sin(v) ** 2
@@ -173,6 +171,11 @@ def _kernel(config: ModelConfig, memory_size: int, path_length: int) -> Callable
         return phi, grad_z * dz_dv, grad_z, F, J, q, valid
 
     def solve(v0, mu, rho, active, limit_values, objective_weight, max_iter, gradient_tolerance, data):
+        # optax is imported where the kernel is traced: a warm run loads the traced kernel from the
+        # store and never imports it (0.12-0.17 s of every warm process).
+        import optax
+
+        lbfgs = optax.scale_by_lbfgs(memory_size=memory_size)
         dtype = v0.dtype
         data = data.replace(limit_values=limit_values)     # per lane: the epsilon rows of a Pareto front
         free = (data.upper > data.lower).astype(dtype)
