@@ -386,14 +386,21 @@ WARM_RUNS = 3
 def bench_processes(args):
     """Whole-process wall times of `optimize/size_wheel.py` and `flexwheel predict`: a fresh cache
     directory (cold: compilation and export), then the same command `WARM_RUNS` times again (warm:
-    both caches; the median, since one warm run varies by +-0.5 s on this machine)."""
+    both caches; the median, since one warm run varies by +-0.5 s on this machine). The processes
+    run without ``JAX_NUM_CPU_DEVICES`` and ``PYTHONDONTWRITEBYTECODE`` (set in this project's
+    sandbox), as a user's shell starts them: the cold run may find the library's bytecode written
+    by an earlier run (0.2 s of its imports)."""
     import tempfile
 
     out = {}
     for label, command in PROCESSES:
         with tempfile.TemporaryDirectory() as cache, tempfile.TemporaryDirectory() as outputs:
             env = dict(os.environ, FLEXWHEEL_CACHE_DIR=cache, MPLBACKEND="Agg")
-            env.pop("JAX_NUM_CPU_DEVICES", None)           # as a user starts them
+            # As a user starts them: one device, and Python's default of keeping the bytecode of the
+            # modules it compiles (an editable install's own modules have none until a run writes
+            # it; recompiling them from source costs every process 0.2 s of imports).
+            env.pop("JAX_NUM_CPU_DEVICES", None)
+            env.pop("PYTHONDONTWRITEBYTECODE", None)
             extra = ["--json", str(Path(outputs) / "r.json"), "--plot", str(Path(outputs) / "r.png")] \
                 if label == "size_wheel" else []
             times = []
