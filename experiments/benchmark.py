@@ -15,7 +15,10 @@ Measures, in one run (float64 throughout):
 * cost of the gradient of drawbar pull with respect to (diameter, width, lam) on the same
   grid (static balance once per geometry, vmapped over slip; forward mode `jacfwd` with the
   three tangents, and reverse mode with one `vjp` per point plus one vjp of the static solve
-  per geometry), as a multiple of the forward cost of the same computation;
+  per geometry), as a multiple of the forward cost of the same computation; and of
+  `fw.sweep(..., gradients=("diameter", "width", "lam"))` as a multiple of the forward sweep.
+  Each ratio's two computations are timed in alternation, best of --repeats each
+  (`interleaved_best`), so that both see the same spells of the machine;
 * compilation time of the forward (sweep) and gradient functions;
 * peak memory (resident set size) of a process that runs the sweep once;
 * full runs only: the default mission's optimum and 16-point front after compilation, and the
@@ -40,6 +43,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import json
 import math
 import os
@@ -126,6 +130,23 @@ def best_of(fn, repeats):
         out = jax.block_until_ready(fn())
         best = min(best, time.perf_counter() - t0)
     return first, best, out
+
+
+def interleaved_best(calls: dict, repeats: int) -> dict:
+    """Best seconds of each of `calls` (name -> function, compiled already: one call each first) over
+    `repeats` rounds that call each once in turn. A ratio of two of them then compares times taken
+    in the same spells of the machine, whose speed drifts by +-30 % over a run: measured apart,
+    the gradient sweep's ratio to the forward sweep came out at 1.88x and 3.71x in two runs of
+    the same code."""
+    for fn in calls.values():
+        jax.block_until_ready(fn())
+    best = {name: math.inf for name in calls}
+    for _ in range(repeats):
+        for name, fn in calls.items():
+            t0 = time.perf_counter()
+            jax.block_until_ready(fn())
+            best[name] = min(best[name], time.perf_counter() - t0)
+    return best
 
 
 def git_commit():
@@ -313,16 +334,17 @@ def bench_gradient(args, axes):
     params = jax.device_put(jnp.asarray(params), sharding)
     points = widths.size * len(axes["slip"])
     fns = _grid_functions(jnp.asarray(axes["slip"]), args.load, args.nodes)
-    out = {}
+    out, compiled = {}, {}
     for name, fn in fns.items():
         # Each device maps over its own block of geometries (as fw.sweep does).
         block = jax.shard_map(fn, mesh=mesh, in_specs=P("g"), out_specs=P("g"), check_vma=False)
         jitted = jax.jit(block, in_shardings=sharding, out_shardings=sharding)
         t0 = time.perf_counter()
-        compiled = jitted.lower(params).compile()
-        compile_s = time.perf_counter() - t0
-        _, best, _ = best_of(lambda: compiled(params), args.repeats)
-        out[name] = dict(compile_s=compile_s, best_s=best, rate_per_s=points / best)
+        compiled[name] = jitted.lower(params).compile()
+        out[name] = dict(compile_s=time.perf_counter() - t0)
+    best = interleaved_best({name: functools.partial(fn, params) for name, fn in compiled.items()}, args.repeats)
+    for name, seconds in best.items():
+        out[name].update(best_s=seconds, rate_per_s=points / seconds)
     for name in ("jacfwd", "vjp"):
         out[name]["cost_vs_forward"] = out[name]["best_s"] / out["forward"]["best_s"]
     best = min(("jacfwd", "vjp"), key=lambda k: out[k]["best_s"])
@@ -550,8 +572,12 @@ def main(args):
     for model in MODELS:
         res["forward"][model], sweeps[model] = bench_forward(args, axes, model)
         print(f"  sweep {model}: {res['forward'][model]['rate_per_s']:,.0f}/s", flush=True)
-    res["gradient_sweep"], _ = bench_forward(args, axes, "lyasko", gradients=("diameter", "width", "lam"))
-    res["gradient_sweep"]["cost_vs_forward"] = res["gradient_sweep"]["best_s"] / res["forward"]["lyasko"]["best_s"]
+    derivatives = ("diameter", "width", "lam")
+    res["gradient_sweep"], _ = bench_forward(args, axes, "lyasko", gradients=derivatives)
+    paired = interleaved_best({"forward": lambda: run_sweep(axes, args.load, "lyasko", args.nodes),
+                               "gradients": lambda: run_sweep(axes, args.load, "lyasko", args.nodes, derivatives)},
+                              args.repeats)
+    res["gradient_sweep"].update(paired_best_s=paired, cost_vs_forward=paired["gradients"] / paired["forward"])
     print(f"  gradient sweep (D, B, lam): {res['gradient_sweep']['cost_vs_forward']:.2f}x forward", flush=True)
     res["scipy"] = bench_scipy(args, axes, sweeps["lyasko"])
     res["speedup_vs_scipy"] = res["forward"]["lyasko"]["rate_per_s"] / res["scipy"]["rate_per_s"]
