@@ -380,19 +380,24 @@ def traction_point(wheel: Wheel, soil: Soil, load, slip, model: Model | None = N
     return dataclasses.replace(result, status=result.status | jnp.where(ok, 0, st.INVALID_INPUT).astype(jnp.int32))
 
 
-_TRACTION_MAPS: dict[tuple[int, bool], StoredJit] = {}
+_TRACTION_MAPS: dict[tuple[int, bool, bool], StoredJit] = {}
 
 
-def _traction_map(nodes: int, small: bool = False) -> StoredJit:
+def _traction_map(nodes: int, small: bool = False, sequential: bool = False) -> StoredJit:
     """`traction_point` element-wise over broadcast inputs, one jitted kernel per node setting, whose
     lowered kernels persist between processes when the scripts enable the store (`kernel_store`).
     `small`: the kernel of the padded small batches (`_small_batch`), a one-shot kernel (LLVM -O0
-    under the fast compile options, `cache.one_shot_compiler_options`)."""
-    key = (nodes, small)
+    under the fast compile options, `cache.one_shot_compiler_options`). `sequential`: the points
+    one after the other (`jax.lax.map` over the flat padded batch, `_small_batch`'s layout)
+    instead of vectorised (`jax.vmap`), for the smallest batches (`SEQUENTIAL_BATCH`)."""
+    key = (nodes, small, sequential)
     if key not in _TRACTION_MAPS:
-        _TRACTION_MAPS[key] = StoredJit(
-            lambda *args: broadcast_map(lambda w, s, l, i, m: traction_point(w, s, l, i, m, nodes), args),
-            "traction", static_key=nodes, one_shot=small)
+        if sequential:
+            fn = lambda *args: jax.lax.map(lambda point: traction_point(*point, nodes), args)
+        else:
+            fn = lambda *args: broadcast_map(lambda w, s, l, i, m: traction_point(w, s, l, i, m, nodes), args)
+        _TRACTION_MAPS[key] = StoredJit(fn, "traction", static_key=(nodes, sequential) if sequential else nodes,
+                                        one_shot=small)
     return _TRACTION_MAPS[key]
 
 
@@ -400,6 +405,14 @@ def _traction_map(nodes: int, small: bool = False) -> StoredJit:
 SMALL_BATCH = 1024
 #: The smallest padded batch: a scalar call and a 53-point one share the 64-lane kernel.
 _SMALLEST_BATCH = 64
+#: Padded batches of at most this many points run their points one after the other (`jax.lax.map`)
+#: instead of vectorised (`jax.vmap`). Batching the model's nested roots and custom derivatives
+#: is most of a traction kernel's tracing, which holds the GIL while a script's other kernels
+#: wait for their turn (`kernel_store._Turns`). 64 lanes at LLVM -O0 (ad-hoc script, one run
+#: each): tracing 0.66 -> 0.36 s (lyasko), 1.74 -> 0.90 s (equilibrium), 1.21 -> 0.61 s
+#: (Wong–Reece), compilation 0.5-0.8 -> 0.5-1.0 s, a call 1.2-1.4 -> 2.3-4.3 ms. At 1024 lanes
+#: a call would take 59 ms instead of 17 ms (equilibrium), so larger batches stay vectorised.
+SEQUENTIAL_BATCH = 64
 
 
 def _padded_size(size: int) -> int:
@@ -430,15 +443,21 @@ def _small_batch(args: tuple):
     return jax.tree_util.tree_unflatten(treedef, flat), shape
 
 
-def _small_batch_map(kernel, args: tuple):
-    """`kernel(*args)` of a small eager call on its padded batch (`_small_batch`); None for
-    larger or empty calls."""
+def _small_batch_kernel(nodes: int, padded: tuple) -> StoredJit:
+    """The kernel of a padded small batch (`_small_batch`): sequential up to `SEQUENTIAL_BATCH` lanes."""
+    lanes = jax.tree_util.tree_leaves(padded)[0].shape[0]
+    return _traction_map(nodes, small=True, sequential=lanes <= SEQUENTIAL_BATCH)
+
+
+def _small_batch_map(nodes: int, args: tuple):
+    """The traction of a small eager call, computed on its padded batch (`_small_batch`, by
+    `_small_batch_kernel`); None for larger or empty calls."""
     batch = _small_batch(args)
     if batch is None:
         return None
     padded, shape = batch
     size = math.prod(shape)
-    out = jax.device_get(kernel(*padded))
+    out = jax.device_get(_small_batch_kernel(nodes, padded)(*padded))
     return jax.tree_util.tree_map(lambda x: jnp.asarray(x[:size].reshape(shape + x.shape[1:])), out)
 
 
@@ -457,7 +476,7 @@ def prefetch_traction(wheel: Wheel, soil: Soil, load: ArrayLike, slip: ArrayLike
     args = (wheel, soil, load, slip, model)
     batch = _small_batch(args) if is_concrete(*args) else None
     if batch is not None:
-        _traction_map(nodes, small=True).prefetch(*batch[0])
+        _small_batch_kernel(nodes, batch[0]).prefetch(*batch[0])
 
 
 def traction(wheel: Wheel, soil: Soil, load: ArrayLike, slip: ArrayLike, *,
@@ -482,7 +501,8 @@ def traction(wheel: Wheel, soil: Soil, load: ArrayLike, slip: ArrayLike, *,
     Returns:
         A `Traction`. Array inputs broadcast against each other and are mapped element-wise.
         An eager call of at most `SMALL_BATCH` (1024) points runs on a padded batch of 64, 128,
-        ..., 1024 lanes, so eager calls of other shapes reuse one compiled kernel per model.
+        ..., 1024 lanes, so eager calls of other shapes reuse one compiled kernel per model
+        (the 64-lane one evaluates its points one after the other, `SEQUENTIAL_BATCH`).
     """
     model = as_model(model)
     args = (wheel, soil, load, slip, model)
@@ -490,7 +510,7 @@ def traction(wheel: Wheel, soil: Soil, load: ArrayLike, slip: ArrayLike, *,
     eager = check and concrete
     if eager:
         validate_inputs(*args)
-    small = _small_batch_map(_traction_map(nodes, small=True), args) if concrete else None
+    small = _small_batch_map(nodes, args) if concrete else None
     result = _traction_map(nodes)(*args) if small is None else small
     if eager:
         st.raise_for_status(result.status, f"traction ({model.label})")

@@ -91,3 +91,21 @@ def test_small_eager_calls_of_any_shape_share_one_padded_kernel(monkeypatch, sto
     assert len(traced) == 1
     large = (wheel, fw.JLU_M1, 3000.0, np.linspace(0.05, 0.6, module.SMALL_BATCH + 1), fw.Model())
     assert module._small_batch_map(None, large) is None
+
+
+def test_the_smallest_padded_batch_is_sequential_and_larger_ones_are_vectorised(monkeypatch, store):
+    """Calls of at most SEQUENTIAL_BATCH points run the `lax.map` kernel, larger small calls the vmapped
+    one; both give traction_point's numbers (equilibrium sinkage: nested roots on both paths)."""
+    module = sys.modules["flexwheel_jax.traction"]
+    monkeypatch.setattr(module, "_TRACTION_MAPS", {})
+    wheel, model = fw.Wheel(diameter=1.1, width=0.3), fw.Model(sinkage="equilibrium")
+    pointwise = jax.jit(jax.vmap(lambda s: fw.traction_point(wheel, fw.JLU_M1, 2500.0, s, model)))
+    for count, sequential in ((module.SEQUENTIAL_BATCH, True), (module.SEQUENTIAL_BATCH + 1, False)):
+        slips = np.linspace(0.02, 0.7, count)
+        result = fw.traction(wheel, fw.JLU_M1, 2500.0, slips, model=model)
+        expected = pointwise(slips)
+        for name in ("drawbar_pull", "torque", "sinkage"):
+            np.testing.assert_allclose(getattr(result, name), getattr(expected, name), rtol=1e-13, atol=0)
+        np.testing.assert_array_equal(result.status, expected.status)
+        assert [key[2] for key in module._TRACTION_MAPS] == [sequential]
+        monkeypatch.setattr(module, "_TRACTION_MAPS", {})

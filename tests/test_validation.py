@@ -70,8 +70,11 @@ def test_shared_data_findings(tests_data, report):
     assert report.metric("wong_reece + lugs") < report.metric("wong_reece")
     assert report.best() == "wong_reece + lugs"
     smooth = tests_data.grouser_height == 0
-    np.testing.assert_array_equal(report.predictions["wong_reece"]["drawbar_pull"][smooth],
-                                  report.predictions["wong_reece + lugs"]["drawbar_pull"][smooth])
+    # Lugs of zero height change nothing: the shear radius r + lug_effect * 0 is r. The two models
+    # are two compiled programs, which may round the last bit differently (as the scalar and the
+    # vectorised code do, test_jit_vmap): equal to 1e-13, not bit for bit.
+    np.testing.assert_allclose(report.predictions["wong_reece"]["drawbar_pull"][smooth],
+                               report.predictions["wong_reece + lugs"]["drawbar_pull"][smooth], rtol=1e-13, atol=0)
     assert all(r["invalid"] == 0 for r in report.summary if r["model"].startswith("wong_reece"))
     assert {r["dataset"] for r in report.summary} == {"ding2011", "wang_han_2016", "all"}
     rows = report.rows()
