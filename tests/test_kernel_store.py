@@ -286,3 +286,18 @@ def test_a_turn_that_will_never_be_taken_does_not_block_the_later_ones():
     thread.start()
     thread.join(timeout=60)
     assert entered.is_set()
+
+
+def test_a_single_point_problems_optimiser_kernel_is_one_shot_and_the_others_are_not():
+    """`optimizer.one_shot_problem`: LLVM -O0 (under the fast options) for the kernel a single-point
+    problem runs once per script; a mission's or a robust problem's kernel keeps the process's options."""
+    from pathlib import Path
+
+    import flexwheel_jax.design as fwd
+    from flexwheel_jax.design import optimizer
+
+    problems = Path(__file__).resolve().parents[1] / "optimize" / "problems"
+    one_shot = {path.name: optimizer._Runner(fwd.load_problem(path), fwd.Options()).kernel.one_shot
+                for path in sorted(problems.glob("*.toml"))}
+    assert one_shot == {"pressurized_rover.toml": True, "pressurized_rover_mission.toml": False,
+                        "pressurized_rover_mission_robust.toml": False, "pressurized_rover_robust.toml": False}

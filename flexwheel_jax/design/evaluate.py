@@ -106,11 +106,14 @@ class ModelConfig:
     mass_fn: Optional[Callable] = None
 
 
-def stored_kernel(fn: Callable, name: str, config: ModelConfig, static_key: tuple = ()) -> StoredJit:
+def stored_kernel(fn: Callable, name: str, config: ModelConfig, static_key: tuple = (),
+                  one_shot: bool = False) -> StoredJit:
     """`jax.jit(fn)` whose lowered kernels persist between processes (`kernel_store.StoredJit`), unless
     the problem's mass model is a Python function (its code is not part of the store's key: the
-    kernel is then the plain `jax.jit`, and its `prefetch` does nothing)."""
-    return StoredJit(fn, name, static_key=(config.nodes,) + tuple(static_key), store=config.mass_fn is None)
+    kernel is then the plain `jax.jit`, and its `prefetch` does nothing). `one_shot`: as for
+    `StoredJit`."""
+    return StoredJit(fn, name, static_key=(config.nodes,) + tuple(static_key), store=config.mass_fn is None,
+                     one_shot=one_shot)
 
 
 def prepare(problem: Problem, objective_scale: float = 1.0, nodes: int = DEFAULT_NODES,

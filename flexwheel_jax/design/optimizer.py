@@ -150,9 +150,10 @@ def start_points(problem: Problem, count: int, seed: int = 0) -> np.ndarray:
 _KERNELS: dict[Any, Callable] = {}
 
 
-def _kernel(config: ModelConfig, memory_size: int, path_length: int) -> Callable:
-    """The jitted, vmapped inner solve for one static configuration (cached)."""
-    key = (config, memory_size, path_length)
+def _kernel(config: ModelConfig, memory_size: int, path_length: int, one_shot: bool = False) -> Callable:
+    """The jitted, vmapped inner solve for one static configuration (cached); `one_shot`: compiled
+    with `cache.one_shot_compiler_options()` (`one_shot_problem`)."""
+    key = (config, memory_size, path_length, one_shot)
     if key in _KERNELS:
         return _KERNELS[key]
 
@@ -234,7 +235,7 @@ def _kernel(config: ModelConfig, memory_size: int, path_length: int) -> Callable
         return {k: final[k] for k in keys}
 
     kernel = stored_kernel(jax.vmap(solve, in_axes=(0, 0, 0, 0, 0, None, None, None, None)), "optimizer", config,
-                           (memory_size, path_length))
+                           (memory_size, path_length), one_shot=one_shot)
     _KERNELS[key] = kernel
     return kernel
 
@@ -310,6 +311,17 @@ class _Lanes:
             self.q[k][lanes] = out["q"][k][lanes]
 
 
+def one_shot_problem(problem: Problem) -> bool:
+    """True for a single-point problem (no `[vehicle]`, no `[uncertainty]`): its optimiser kernel
+    compiles as a one-shot kernel (`kernel_store.StoredJit(one_shot=True)`: LLVM -O0 under the
+    scripts' fast compile options, the process's options otherwise). Its optimisation runs once
+    per script, 0.04-0.13 s, against 4.6-5.5 s of compilation; alternating cold
+    `size_wheel.py` runs 13.1-13.2 s -> 11.4-12.3 s, warm runs unchanged (docs/performance.md).
+    A mission's or a robust problem's kernel runs longer (a Pareto front, the soil samples) and
+    keeps the process's options."""
+    return problem.mission is None and problem.uncertainty is None
+
+
 def _padded(count: int) -> int:
     size = 1
     while size < count:
@@ -325,7 +337,7 @@ class _Runner:
         self.options = options
         self.data, self.config = prepare(problem, 1.0, options.nodes)
         self.dtype = self.data.lower.dtype
-        self.kernel = _kernel(self.config, options.memory_size, options.max_inner + 1)
+        self.kernel = _kernel(self.config, options.memory_size, options.max_inner + 1, one_shot_problem(problem))
         self.rows = problem_rows(problem)
         self.m = len(self.rows)
         self.lanes = _padded(max(options.starts, options.lanes))
