@@ -30,11 +30,12 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import NoReturn
+from typing import Callable, NoReturn
 
-__all__ = ["ENVIRONMENT_VARIABLE", "EXPORTED_SUBDIRECTORY", "FAST_COMPILE_FLAGS", "ONE_SHOT_COMPILER_OPTIONS",
-           "OPTIONS_VARIABLE", "cache_directory", "enable_compilation_cache", "exit_process", "merged_xla_flags",
-           "one_shot_compiler_options", "use_fast_compile_options"]
+__all__ = ["CLOSED_OUTPUT_STATUS", "ENVIRONMENT_VARIABLE", "EXPORTED_SUBDIRECTORY", "FAST_COMPILE_FLAGS",
+           "ONE_SHOT_COMPILER_OPTIONS", "OPTIONS_VARIABLE", "cache_directory", "enable_compilation_cache",
+           "exit_process", "merged_xla_flags", "one_shot_compiler_options", "run_entry_point",
+           "use_fast_compile_options"]
 
 #: The environment variable that moves (a path) or disables (off/0/none/false/empty) the cache.
 ENVIRONMENT_VARIABLE = "FLEXWHEEL_CACHE_DIR"
@@ -199,3 +200,26 @@ def exit_process(status: int | None) -> NoReturn:
         except (AttributeError, OSError, ValueError):     # closed, replaced or gone (a closed pipe)
             pass
     os._exit(0 if status is None else int(status))
+
+
+#: Exit status of an entry point whose reader closed its output early (as a shell reports SIGPIPE).
+CLOSED_OUTPUT_STATUS = 141
+
+
+def run_entry_point(main: Callable[[], int | None]) -> NoReturn:
+    """Run the `main()` of a script or of the command line and end the process with its status
+    through `exit_process`. A reader that closes the output early (``size_wheel.py | head``)
+    ends the program quietly with `CLOSED_OUTPUT_STATUS` instead of a ``BrokenPipeError``
+    traceback; standard output then points to the null device, so that the final flush does not
+    fail again."""
+    import sys
+
+    try:
+        status = main()
+    except BrokenPipeError:
+        try:
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        except (AttributeError, OSError, ValueError):
+            pass
+        status = CLOSED_OUTPUT_STATUS
+    exit_process(status)

@@ -173,10 +173,11 @@ def main(argv=None) -> int:
 
 def run() -> NoReturn:
     """The `flexwheel` command: `main()`, then the process ends without the interpreter's teardown
-    (`cache.exit_process`: 0.2-0.35 s of a warm `flexwheel predict`)."""
-    from .cache import exit_process
+    (`cache.run_entry_point`, `cache.exit_process`: 0.2-0.35 s of a warm `flexwheel predict`;
+    a reader that closes the output early ends it quietly)."""
+    from .cache import run_entry_point
 
-    exit_process(main())
+    run_entry_point(main)
 
 
 if __name__ == "__main__":

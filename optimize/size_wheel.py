@@ -9,7 +9,8 @@ and the timings (compilation separately), and writes the result as JSON and a fi
 objective over the diameter-width plane at the optimum's lambda, with the limit contours,
 the infeasible region, the optimum and the optimiser's path. Outputs default to
 optimize/out/<problem>.json and .png. Exit status: 0 for a feasible result, 1 when the
-problem is infeasible or has no valid design, 2 for a bad problem file.
+problem is infeasible or has no valid design, 2 for a bad problem file, 141 when the reader
+closed the output early (``| head``).
 
 A mission problem ([vehicle] and [[conditions]], e.g. optimize/problems/pressurized_rover_mission.toml)
 prints the operating point of every condition. With a [pareto] section, or --pareto, it also
@@ -307,6 +308,6 @@ def _limit_grid(problem, ev, name):
 
 
 if __name__ == "__main__":
-    from flexwheel_jax.cache import exit_process
+    from flexwheel_jax.cache import run_entry_point
 
-    exit_process(main())        # without the interpreter's teardown (0.3-0.45 s of a warm run)
+    run_entry_point(main)       # ends without the interpreter's teardown (0.3-0.45 s of a warm run)

@@ -185,3 +185,25 @@ def test_exit_process_off_the_main_thread_is_sys_exit():
     thread.start()
     thread.join()
     assert raised == [4]
+
+
+def test_an_entry_point_whose_reader_closed_the_output_ends_quietly():
+    """`run_entry_point`: a write to a pipe nobody reads ends the process with CLOSED_OUTPUT_STATUS and
+    no BrokenPipeError traceback; the status of a main() that returns is kept."""
+    code = """
+import os, sys
+from flexwheel_jax.cache import run_entry_point
+read, write = os.pipe()
+os.close(read)
+os.dup2(write, sys.stdout.fileno())
+def main():
+    print("a table nobody reads", flush=True)
+    return 0
+run_entry_point(main)
+"""
+    closed = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert closed.returncode == cache.CLOSED_OUTPUT_STATUS and closed.stderr == ""
+    kept = subprocess.run([sys.executable, "-c", "from flexwheel_jax.cache import run_entry_point; "
+                           "run_entry_point(lambda: print('table') or 5)"], capture_output=True, text=True,
+                          cwd=ROOT, timeout=120)
+    assert kept.returncode == 5 and kept.stdout == "table\n"
