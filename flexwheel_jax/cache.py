@@ -18,12 +18,17 @@ warm run skips tracing and lowering as well as compilation.
 test suite, never on import) asks XLA for cheaper compilation: its older loop emitters and LLVM
 at -O1 instead of -O2 (`FAST_COMPILE_FLAGS`). Same IEEE arithmetic (neither enables
 fast-math); a cold `size_wheel.py` run takes about 27 % less time. With them on, the kernels a
-process runs once or a few times on a small batch (`kernel_store.StoredJit(..., one_shot=True)`:
-the padded traction tables of `fw.traction`, the model-form spread, `flexwheel predict`) compile
-with LLVM at -O0 (`ONE_SHOT_COMPILER_OPTIONS`, `one_shot_compiler_options`): half the compilation
-for a millisecond call that runs 1.2-3x longer (docs/performance.md, "Compile options").
+process runs once or a few times (`kernel_store.StoredJit(..., one_shot=True)`: the padded
+traction tables of `fw.traction`, the model-form spread, `flexwheel predict`, and a single-point
+problem's optimiser kernel, `design.optimizer.one_shot_problem`) compile with LLVM at -O0
+(`ONE_SHOT_COMPILER_OPTIONS`, `one_shot_compiler_options`): half the compilation for a call
+that runs 1.2-3x longer (docs/performance.md, "Compile options").
 ``FLEXWHEEL_XLA_OPTIONS=default`` keeps XLA's defaults. The library's sweeps, and the benchmark's
 throughput figures, use XLA's defaults unless a program calls it.
+
+`run_entry_point(main)` and `exit_process(status)` end the process of a script or of the command
+line without the interpreter's teardown (0.3-0.45 s of a warm `size_wheel.py`), after the exit
+hooks a normal exit runs; a reader that closes the output early ends it quietly (status 141).
 """
 
 from __future__ import annotations
