@@ -177,11 +177,29 @@ def run_sweep(axes, load, model, nodes, gradients=()):
     return SWEEP(fw.REFERENCE_WHEEL, fw.JLU_M1, load, **axes, **kwargs)
 
 
-def bench_forward(args, axes, model, gradients=()):
+def _sweep_row(axes, first, best, result) -> dict:
+    """The JSON row of a timed sweep: its first call, its best call (s) and what follows from them."""
     points = math.prod(len(v) for v in axes.values())
-    first, best, result = best_of(lambda: run_sweep(axes, args.load, model, args.nodes, gradients), args.repeats)
     return dict(points=points, first_call_s=first, best_s=best, rate_per_s=points / best,
-                compile_s=max(first - best, 0.0), valid_fraction=float(np.mean(result.valid))), result
+                compile_s=max(first - best, 0.0), valid_fraction=float(np.mean(result.valid)))
+
+
+def bench_forward(args, axes, model):
+    first, best, result = best_of(lambda: run_sweep(axes, args.load, model, args.nodes), args.repeats)
+    return _sweep_row(axes, first, best, result), result
+
+
+def bench_gradient_sweep(args, axes, derivatives):
+    """`fw.sweep(..., gradients=derivatives)` (lyasko): its first call, then --repeats calls in alternation
+    with the forward sweep (`interleaved_best`); `cost_vs_forward` is the ratio of the two bests."""
+    forward = lambda: run_sweep(axes, args.load, "lyasko", args.nodes)
+    gradients = lambda: run_sweep(axes, args.load, "lyasko", args.nodes, derivatives)
+    t0 = time.perf_counter()
+    result = jax.block_until_ready(gradients())
+    first = time.perf_counter() - t0
+    paired = interleaved_best({"forward": forward, "gradients": gradients}, args.repeats)
+    return dict(_sweep_row(axes, first, paired["gradients"], result), paired_best_s=paired,
+                cost_vs_forward=paired["gradients"] / paired["forward"])
 
 
 # ----------------------------------------------------------------------------- SciPy baseline
@@ -572,12 +590,7 @@ def main(args):
     for model in MODELS:
         res["forward"][model], sweeps[model] = bench_forward(args, axes, model)
         print(f"  sweep {model}: {res['forward'][model]['rate_per_s']:,.0f}/s", flush=True)
-    derivatives = ("diameter", "width", "lam")
-    res["gradient_sweep"], _ = bench_forward(args, axes, "lyasko", gradients=derivatives)
-    paired = interleaved_best({"forward": lambda: run_sweep(axes, args.load, "lyasko", args.nodes),
-                               "gradients": lambda: run_sweep(axes, args.load, "lyasko", args.nodes, derivatives)},
-                              args.repeats)
-    res["gradient_sweep"].update(paired_best_s=paired, cost_vs_forward=paired["gradients"] / paired["forward"])
+    res["gradient_sweep"] = bench_gradient_sweep(args, axes, ("diameter", "width", "lam"))
     print(f"  gradient sweep (D, B, lam): {res['gradient_sweep']['cost_vs_forward']:.2f}x forward", flush=True)
     res["scipy"] = bench_scipy(args, axes, sweeps["lyasko"])
     res["speedup_vs_scipy"] = res["forward"]["lyasko"]["rate_per_s"] / res["scipy"]["rate_per_s"]
