@@ -396,8 +396,7 @@ def _traction_map(nodes: int, small: bool = False, sequential: bool = False) -> 
             fn = lambda *args: jax.lax.map(lambda point: traction_point(*point, nodes), args)
         else:
             fn = lambda *args: broadcast_map(lambda w, s, l, i, m: traction_point(w, s, l, i, m, nodes), args)
-        _TRACTION_MAPS[key] = StoredJit(fn, "traction", static_key=(nodes, sequential) if sequential else nodes,
-                                        one_shot=small)
+        _TRACTION_MAPS[key] = StoredJit(fn, "traction", static_key=(nodes, sequential), one_shot=small)
     return _TRACTION_MAPS[key]
 
 
