@@ -23,7 +23,11 @@ traction tables of `fw.traction`, the model-form spread, `flexwheel predict`, an
 problem's optimiser kernel, `design.optimizer.one_shot_problem`) compile with LLVM at -O0
 (`ONE_SHOT_COMPILER_OPTIONS`, `one_shot_compiler_options`): half the compilation for a call
 that runs 1.2-3x longer (docs/performance.md, "Compile options").
-``FLEXWHEEL_XLA_OPTIONS=default`` keeps XLA's defaults. The library's sweeps, and the benchmark's
+``FLEXWHEEL_XLA_OPTIONS=default`` keeps XLA's defaults. ``FLEXWHEEL_XLA_OPTIONS=short-runs``
+(the test suite's, `SHORT_RUN_FLAGS`) is for a process whose kernels nearly all run once: LLVM at
+-O0 for every kernel except the stored ones that run long (`kernel_store.StoredJit` without
+``one_shot``: the mission and robust optimiser kernels, the values and verification kernels),
+which keep -O1 (`long_run_compiler_options`). The library's sweeps, and the benchmark's
 throughput figures, use XLA's defaults unless a program calls it.
 
 `run_entry_point(main)` and `exit_process(status)` end the process of a script or of the command
@@ -38,9 +42,9 @@ from pathlib import Path
 from typing import Callable, NoReturn
 
 __all__ = ["CLOSED_OUTPUT_STATUS", "ENVIRONMENT_VARIABLE", "EXPORTED_SUBDIRECTORY", "FAST_COMPILE_FLAGS",
-           "ONE_SHOT_COMPILER_OPTIONS", "OPTIONS_VARIABLE", "cache_directory", "enable_compilation_cache",
-           "exit_process", "merged_xla_flags", "one_shot_compiler_options", "run_entry_point",
-           "use_fast_compile_options"]
+           "LONG_RUN_COMPILER_OPTIONS", "ONE_SHOT_COMPILER_OPTIONS", "OPTIONS_VARIABLE", "SHORT_RUN_FLAGS",
+           "cache_directory", "compile_mode", "enable_compilation_cache", "exit_process", "long_run_compiler_options",
+           "merged_xla_flags", "one_shot_compiler_options", "run_entry_point", "use_fast_compile_options"]
 
 #: The environment variable that moves (a path) or disables (off/0/none/false/empty) the cache.
 ENVIRONMENT_VARIABLE = "FLEXWHEEL_CACHE_DIR"
@@ -54,10 +58,20 @@ FAST_COMPILE_FLAGS = ("--xla_cpu_use_fusion_emitters=false", "--xla_backend_opti
 #: XLA options of the one-shot kernels (`one_shot_compiler_options`) under the fast compile
 #: options: LLVM at -O0. The same IEEE arithmetic; results may differ from -O1 in the last bits.
 ONE_SHOT_COMPILER_OPTIONS = {"xla_backend_optimization_level": 0}
+#: XLA flags of ``FLEXWHEEL_XLA_OPTIONS=short-runs`` (the test suite): the same loop emitters, LLVM
+#: at -O0 for every kernel but the stored ones that run long (`LONG_RUN_COMPILER_OPTIONS`).
+SHORT_RUN_FLAGS = ("--xla_cpu_use_fusion_emitters=false", "--xla_backend_optimization_level=0")
+#: XLA options of the kernels that run long (`kernel_store.StoredJit` without ``one_shot``) under
+#: `SHORT_RUN_FLAGS`: LLVM at -O1, as under the fast options (at -O0 the robust optimisations of the
+#: tests ran 2-3x longer).
+LONG_RUN_COMPILER_OPTIONS = {"xla_backend_optimization_level": 1}
 _LEVEL_FLAG = "--xla_backend_optimization_level"
-_FAST_OPTIONS_ON = False
-#: The environment variable that keeps XLA's default compile options (``default``).
+#: The flags `use_fast_compile_options` put in effect for this process (None: XLA's own or the user's).
+_APPLIED_FLAGS: tuple[str, ...] | None = None
+#: The environment variable that chooses the compile options: ``fast`` (the default,
+#: `FAST_COMPILE_FLAGS`), ``short-runs`` (`SHORT_RUN_FLAGS`) or ``default`` (XLA's defaults).
 OPTIONS_VARIABLE = "FLEXWHEEL_XLA_OPTIONS"
+_MODES = {"fast": FAST_COMPILE_FLAGS, "short-runs": SHORT_RUN_FLAGS, "default": None}
 #: The oldest jaxlib these flags were checked with. XLA aborts the process on a flag it does not
 #: know, so older jaxlibs keep XLA's defaults.
 FAST_COMPILE_SINCE_JAXLIB = (0, 10, 0)
@@ -124,11 +138,21 @@ def _flag_name(flag: str) -> str:
     return flag.split("=")[0]
 
 
+def compile_mode() -> str:
+    """``FLEXWHEEL_XLA_OPTIONS`` (`OPTIONS_VARIABLE`), checked: ``fast`` when it is not set."""
+    mode = os.environ.get(OPTIONS_VARIABLE, "fast").strip().lower() or "fast"
+    if mode not in _MODES:
+        raise ValueError(f"{OPTIONS_VARIABLE}={os.environ[OPTIONS_VARIABLE]!r}: expected one of "
+                         f"{', '.join(_MODES)} (XLA's compile options of the scripts and the tests)")
+    return mode
+
+
 def use_fast_compile_options() -> bool:
-    """Add `FAST_COMPILE_FLAGS` to ``XLA_FLAGS`` (`merged_xla_flags`) for this process and the
-    processes it starts, unless ``FLEXWHEEL_XLA_OPTIONS=default`` or jaxlib is older than
-    `FAST_COMPILE_SINCE_JAXLIB` (XLA would abort on a flag it does not know). Returns True when
-    they are set.
+    """Add `FAST_COMPILE_FLAGS` (``FLEXWHEEL_XLA_OPTIONS=short-runs``: `SHORT_RUN_FLAGS`) to
+    ``XLA_FLAGS`` (`merged_xla_flags`) for this process and the processes it starts, unless
+    ``FLEXWHEEL_XLA_OPTIONS=default`` or jaxlib is older than `FAST_COMPILE_SINCE_JAXLIB` (XLA
+    would abort on a flag it does not know). Returns True when they are set. Any other value of
+    the variable is a ValueError (`compile_mode`).
 
     XLA reads its flags when JAX's backend starts (the first computation): called after that, with
     the flags not yet given, it changes nothing and warns. The flags are part of the compilation
@@ -138,39 +162,52 @@ def use_fast_compile_options() -> bool:
 
     from jax._src import xla_bridge
 
-    if os.environ.get(OPTIONS_VARIABLE, "fast").strip().lower() == "default":
-        return False
-    if _jaxlib_version() < FAST_COMPILE_SINCE_JAXLIB:
+    flags = _MODES[compile_mode()]
+    if flags is None or _jaxlib_version() < FAST_COMPILE_SINCE_JAXLIB:
         return False
     given = os.environ.get("XLA_FLAGS", "")
-    merged = merged_xla_flags(given)
-    global _FAST_OPTIONS_ON
+    merged = merged_xla_flags(given, flags)
+    global _APPLIED_FLAGS
     if merged == " ".join(given.split()):
-        _FAST_OPTIONS_ON = True         # already given (by the user, or by a parent process)
+        _APPLIED_FLAGS = flags          # already given (by the user, or by a parent process)
         return True
     if xla_bridge.backends_are_initialized():
         warnings.warn("use_fast_compile_options: JAX's backend has already started, XLA's compile "
                       "options stay as they are; call it before the first computation", stacklevel=2)
         return False
     os.environ["XLA_FLAGS"] = merged
-    _FAST_OPTIONS_ON = True
+    _APPLIED_FLAGS = flags
     return True
+
+
+def _options_if_level(flags: tuple[str, ...], options: dict) -> dict | None:
+    """`options` when this process applied `flags` and ``XLA_FLAGS`` still sets LLVM's level to
+    theirs (the user's own level wins), else None (the process's options)."""
+    if _APPLIED_FLAGS != flags:
+        return None
+    levels = [flag for flag in os.environ.get("XLA_FLAGS", "").split() if _flag_name(flag) == _LEVEL_FLAG]
+    ours = [flag for flag in flags if _flag_name(flag) == _LEVEL_FLAG]
+    return dict(options) if levels[-1:] == ours else None
 
 
 def one_shot_compiler_options() -> dict | None:
     """XLA's options for a kernel that runs once or a few times on a small batch: `ONE_SHOT_COMPILER_OPTIONS`
     (LLVM -O0) when this process uses the fast compile options (`use_fast_compile_options` returned
     True) and ``XLA_FLAGS`` sets LLVM's level to theirs; None (the process's options) otherwise: in
-    a program that never asked for the fast options, and when the user chose another level.
+    a program that never asked for the fast options, when the user chose another level, and under
+    `SHORT_RUN_FLAGS` (whose process level is -O0 already).
 
     Measured on the model-form spread's five traction kernels (64 lanes, one process each; ad-hoc
     script): compilation 7.8 s at -O1, 3.8 s at -O0; a call 0.5-1.5 ms at -O1, 1.1-2.6 ms at -O0.
     """
-    if not _FAST_OPTIONS_ON:
-        return None
-    levels = [flag for flag in os.environ.get("XLA_FLAGS", "").split() if _flag_name(flag) == _LEVEL_FLAG]
-    ours = [flag for flag in FAST_COMPILE_FLAGS if _flag_name(flag) == _LEVEL_FLAG]
-    return dict(ONE_SHOT_COMPILER_OPTIONS) if levels[-1:] == ours else None
+    return _options_if_level(FAST_COMPILE_FLAGS, ONE_SHOT_COMPILER_OPTIONS)
+
+
+def long_run_compiler_options() -> dict | None:
+    """XLA's options for a stored kernel that runs long (`kernel_store.StoredJit` without
+    ``one_shot``): `LONG_RUN_COMPILER_OPTIONS` (LLVM -O1) when this process uses `SHORT_RUN_FLAGS`
+    and ``XLA_FLAGS`` still sets their level; None (the process's options) otherwise."""
+    return _options_if_level(SHORT_RUN_FLAGS, LONG_RUN_COMPILER_OPTIONS)
 
 
 def exit_process(status: int | None) -> NoReturn:

@@ -24,7 +24,9 @@ kernel in 7.3 s beside two other traces, against 2.6 s alone; docs/performance.m
 
 A kernel made with ``one_shot=True`` (one that runs once or a few times on a small batch)
 compiles with `cache.one_shot_compiler_options()`: LLVM -O0 when the process uses the fast
-compile options, else the process's options.
+compile options, else the process's options. Every other kernel compiles with
+`cache.long_run_compiler_options()`: LLVM -O1 in a process whose own level is -O0
+(``FLEXWHEEL_XLA_OPTIONS=short-runs``, the test suite), else the process's options.
 
 The store is on only after `enable(path)`, which `cache.enable_compilation_cache()` calls
 (the scripts and the command line, never the library on import). Off, or under a trace
@@ -116,7 +118,8 @@ class StoredJit:
             user code, e.g. a Python mass model): it is then always the plain `jax.jit`, and
             `prefetch` does nothing.
         one_shot: True for a kernel that runs once or a few times on a small batch: it compiles
-            with `cache.one_shot_compiler_options()` (LLVM -O0 under the fast compile options).
+            with `cache.one_shot_compiler_options()` (LLVM -O0 under the fast compile options);
+            False: with `cache.long_run_compiler_options()` (LLVM -O1 under the short-run options).
     """
 
     def __init__(self, fn: Callable, name: str, static_key: Hashable = (), store: bool = True,
@@ -138,11 +141,9 @@ class StoredJit:
         return self._jitted
 
     def _compiler_options(self) -> dict | None:
-        if not self.one_shot:
-            return None
-        from .cache import one_shot_compiler_options
+        from .cache import long_run_compiler_options, one_shot_compiler_options
 
-        return one_shot_compiler_options()
+        return one_shot_compiler_options() if self.one_shot else long_run_compiler_options()
 
     def __call__(self, *args):
         stored = _stored_call(args) if self.store else None

@@ -8,13 +8,17 @@ import sys
 from pathlib import Path
 
 # Compilation is most of the suite's time, and most kernels run once or a few times per test: the
-# suite compiles with `cache.FAST_COMPILE_FLAGS` (XLA's older loop emitters, LLVM -O1), as
-# size_wheel.py and the CLI do. Set here, before JAX's backend starts, so each worker and every
-# script a test starts (they inherit the environment) use the same options; they are part of the
-# compilation cache's key, so a script finds the kernels the tests compiled. Same IEEE arithmetic;
-# FLEXWHEEL_XLA_OPTIONS=default runs the suite with XLA's defaults. Measured: README, "Tests".
-from flexwheel_jax.cache import use_fast_compile_options
+# suite compiles with `cache.SHORT_RUN_FLAGS` (XLA's older loop emitters, LLVM -O0), and the stored
+# kernels that run long (the mission and robust optimiser kernels, the values and verification
+# kernels) with LLVM -O1, as size_wheel.py and the CLI compile all but their one-shot kernels
+# (`cache.long_run_compiler_options`). Set here, before JAX's backend starts, so each worker and
+# every script a test starts (they inherit the environment) use the same options; they are part of
+# the compilation cache's key, so a script finds the kernels the tests compiled. Same IEEE
+# arithmetic; FLEXWHEEL_XLA_OPTIONS=fast runs the suite with the scripts' options, =default with
+# XLA's defaults. Measured: README, "Tests".
+from flexwheel_jax.cache import OPTIONS_VARIABLE, use_fast_compile_options
 
+os.environ.setdefault(OPTIONS_VARIABLE, "short-runs")
 use_fast_compile_options()
 
 import jax  # noqa: E402

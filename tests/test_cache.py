@@ -82,6 +82,7 @@ def test_merged_xla_flags_keep_the_users_values():
 
 def test_fast_compile_options_after_the_backend_started_warn(monkeypatch):
     import pytest
+    monkeypatch.setattr(cache, "_APPLIED_FLAGS", cache._APPLIED_FLAGS)   # restored afterwards
 
     jax.numpy.zeros(1).block_until_ready()                         # the backend has started
     monkeypatch.setenv("XLA_FLAGS", "--xla_force_host_platform_device_count=1")
@@ -98,6 +99,7 @@ def test_fast_compile_options_after_the_backend_started_warn(monkeypatch):
 
 def test_fast_compile_options_leave_older_jaxlibs_alone(monkeypatch):
     """XLA aborts on a flag it does not know: below FAST_COMPILE_SINCE_JAXLIB nothing is added."""
+    monkeypatch.setattr(cache, "_APPLIED_FLAGS", cache._APPLIED_FLAGS)   # restored afterwards
     monkeypatch.delenv(cache.OPTIONS_VARIABLE, raising=False)
     monkeypatch.setenv("XLA_FLAGS", "")
     monkeypatch.setattr(cache, "_jaxlib_version", lambda: (0, 4, 30))
@@ -107,8 +109,11 @@ def test_fast_compile_options_leave_older_jaxlibs_alone(monkeypatch):
 def test_scripts_and_the_cli_set_the_options_and_the_library_does_not():
     """A fresh process: importing the library leaves XLA_FLAGS alone; the CLI's predict sets the flags
     before its first computation (the flags then in effect are read from the environment it leaves)."""
-    env = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", cache.OPTIONS_VARIABLE)}
-    env.update(JAX_PLATFORMS="cpu")         # the run's cache: the predict kernel is the CLI tests' one
+    # The run's compile mode stays (short-runs, or what the run chose), so that the predict kernel is
+    # the CLI tests' one in the run's cache; without the variable the flags are FAST_COMPILE_FLAGS.
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    env.update(JAX_PLATFORMS="cpu")
+    expected = cache._MODES[cache.compile_mode()]
     code = ("import os, sys, flexwheel_jax, flexwheel_jax.design; print(repr(os.environ.get('XLA_FLAGS')));"
             "from flexwheel_jax import cli; code = cli.main(['predict', '--slip', '0.2']);"
             "print(repr(os.environ.get('XLA_FLAGS'))); sys.exit(code)")
@@ -117,7 +122,7 @@ def test_scripts_and_the_cli_set_the_options_and_the_library_does_not():
     assert out.returncode == 0, out.stderr
     lines = out.stdout.strip().splitlines()
     assert lines[0] == "None"
-    assert lines[-1] == repr(" ".join(cache.FAST_COMPILE_FLAGS))
+    assert lines[-1] == repr(" ".join(expected) if expected else None)
     assert "backend has already started" not in out.stderr
 
 
@@ -128,14 +133,49 @@ def test_one_shot_kernels_compile_at_llvm_o0_only_under_the_fast_options(monkeyp
     fast = " ".join(cache.FAST_COMPILE_FLAGS)
     monkeypatch.delenv(cache.OPTIONS_VARIABLE, raising=False)
     monkeypatch.setenv("XLA_FLAGS", fast)
-    monkeypatch.setattr(cache, "_FAST_OPTIONS_ON", False)
+    monkeypatch.setattr(cache, "_APPLIED_FLAGS", None)
     assert cache.one_shot_compiler_options() is None
     assert cache.use_fast_compile_options() is True                # already in XLA_FLAGS: recorded as on
     assert cache.one_shot_compiler_options() == o0
+    assert cache.long_run_compiler_options() is None               # the process's -O1
     monkeypatch.setenv("XLA_FLAGS", cache.merged_xla_flags("--xla_backend_optimization_level=3"))
     assert cache.one_shot_compiler_options() is None               # the user's level stays
     monkeypatch.setenv("XLA_FLAGS", "")
     assert cache.one_shot_compiler_options() is None               # no level given: XLA's default
+
+
+def test_short_runs_compile_at_llvm_o0_except_the_long_kernels(monkeypatch):
+    """FLEXWHEEL_XLA_OPTIONS=short-runs (the suite's): SHORT_RUN_FLAGS in XLA_FLAGS, the kernels that run
+    long at LLVM -O1, the one-shot ones at the process's -O0; a user's own level stays; a bad value is an
+    error that names the variable and the valid values."""
+    import pytest
+
+    o1 = {"xla_backend_optimization_level": 1}
+    monkeypatch.setenv(cache.OPTIONS_VARIABLE, "short-runs")
+    monkeypatch.setenv("XLA_FLAGS", " ".join(cache.SHORT_RUN_FLAGS))
+    monkeypatch.setattr(cache, "_APPLIED_FLAGS", None)
+    assert cache.long_run_compiler_options() is None               # not asked for yet
+    assert cache.use_fast_compile_options() is True
+    assert cache.long_run_compiler_options() == o1
+    assert cache.one_shot_compiler_options() is None               # the process's -O0
+    monkeypatch.setenv("XLA_FLAGS", cache.merged_xla_flags("--xla_backend_optimization_level=2",
+                                                           cache.SHORT_RUN_FLAGS))
+    assert cache.long_run_compiler_options() is None               # the user's level stays
+    monkeypatch.setenv(cache.OPTIONS_VARIABLE, "quick")
+    with pytest.raises(ValueError, match="FLEXWHEEL_XLA_OPTIONS='quick': expected one of fast, short-runs, default"):
+        cache.use_fast_compile_options()
+
+
+def test_the_suite_runs_under_the_short_run_options():
+    """conftest.py: this process (and every script a test starts) uses SHORT_RUN_FLAGS, unless the run chose
+    other options."""
+    import pytest
+
+    if os.environ.get(cache.OPTIONS_VARIABLE) != "short-runs":
+        pytest.skip(f"this run chose {cache.OPTIONS_VARIABLE}={os.environ.get(cache.OPTIONS_VARIABLE)}")
+    flags = os.environ["XLA_FLAGS"].split()
+    assert all(flag in flags for flag in cache.SHORT_RUN_FLAGS)
+    assert cache.long_run_compiler_options() == {"xla_backend_optimization_level": 1}
 
 
 def test_exit_process_runs_the_exit_hooks_flushes_and_keeps_the_status(tmp_path):

@@ -243,13 +243,14 @@ def test_prefetches_take_their_turns_in_the_order_they_were_asked_for():
 
 def test_a_one_shot_kernel_compiles_with_the_one_shot_options(store, monkeypatch):
     """`one_shot=True` hands `cache.one_shot_compiler_options()` to XLA (the stored and the plain path);
-    other kernels keep the process's options. The padded small batches of `fw.traction` are one-shot."""
+    other kernels `cache.long_run_compiler_options()`. The padded small batches of `fw.traction` are one-shot."""
     from jax._src import stages
 
     from flexwheel_jax import cache
 
-    o0 = {"xla_backend_optimization_level": 0}
+    o0, o1 = {"xla_backend_optimization_level": 0}, {"xla_backend_optimization_level": 1}
     monkeypatch.setattr(cache, "one_shot_compiler_options", lambda: dict(o0))
+    monkeypatch.setattr(cache, "long_run_compiler_options", lambda: dict(o1))
     seen = []
     compile_ = stages.Lowered.compile
     monkeypatch.setattr(stages.Lowered, "compile",
@@ -258,9 +259,10 @@ def test_a_one_shot_kernel_compiles_with_the_one_shot_options(store, monkeypatch
     x = jnp.linspace(0.0, 1.0, 3)
     one_shot = kernel_store.StoredJit(_counting([]), "pair", one_shot=True)(Pair(jnp.asarray(2.0)), x)
     kernel_store.StoredJit(_counting([]), "pair", static_key="other")(Pair(jnp.asarray(2.0)), x)
-    assert seen == [o0, None]
+    assert seen == [o0, o1]
     np.testing.assert_allclose(one_shot["value"], 2.0 * x ** 2, rtol=1e-15)
     assert kernel_store.StoredJit(_counting([]), "pair", one_shot=True, store=False)._compiler_options() == o0
+    assert kernel_store.StoredJit(_counting([]), "pair", store=False)._compiler_options() == o1
     module = sys.modules["flexwheel_jax.traction"]
     assert module._traction_map(fw.DEFAULT_NODES, small=True).one_shot
     assert not module._traction_map(fw.DEFAULT_NODES).one_shot

@@ -149,8 +149,10 @@ def test_conditions_batch_under_vmap():
 
 def test_newton_start_is_the_zero_of_the_cubic_through_the_nearest_grid_values():
     # x(R) a cubic: the inverse interpolation through four grid values gives its zero exactly.
-    residuals = jnp.linspace(-0.3, 0.5, 9)
-    inverse = lambda r: 0.2 + 0.5 * r + 0.3 * r**2 + 0.1 * r**3       # increasing on [-0.3, 0.5]
+    # The zero lies inside a grid interval, not on a grid point, where rounding decides which
+    # bracket holds it (at LLVM -O0, linspace(-0.3, 0.5, 9) put it just outside the chosen one).
+    residuals = jnp.linspace(-0.35, 0.45, 9)
+    inverse = lambda r: 0.2 + 0.5 * r + 0.3 * r**2 + 0.1 * r**3       # increasing (x' > 0 everywhere)
     grid = inverse(residuals)
     index = int(np.argmax(np.asarray(residuals)[1:] >= 0))               # bracket [grid[i], grid[i+1]]
     secant = jnp.asarray(-1.0)
