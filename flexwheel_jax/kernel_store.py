@@ -130,6 +130,7 @@ class StoredJit:
         self.store = store
         self.one_shot = one_shot
         self._jitted: Callable | None = None
+        self._nested: Callable | None = None
         self._calls: dict[tuple, tuple | Future] = {}     # signature -> (out_tree, compiled) or a prefetch
 
     @property
@@ -140,6 +141,13 @@ class StoredJit:
             self._jitted = jax.jit(self.fn, compiler_options=self._compiler_options())
         return self._jitted
 
+    def _nested_jit(self) -> Callable:
+        """`fn`'s `jax.jit` without compiler options, for a call under a trace (JAX accepts
+        compiler options only on a top-level `jit`: the enclosing computation's apply)."""
+        if self._nested is None:
+            self._nested = jax.jit(self.fn)
+        return self._nested
+
     def _compiler_options(self) -> dict | None:
         from .cache import long_run_compiler_options, one_shot_compiler_options
 
@@ -148,6 +156,8 @@ class StoredJit:
     def __call__(self, *args):
         stored = _stored_call(args) if self.store else None
         if stored is None:
+            if _traced(args):
+                return self._nested_jit()(*args)
             return self.jitted(*args)
         leaves, signature = stored
         entry = self._calls.get(signature)
@@ -284,14 +294,19 @@ class _Turns:
 _TURNS = _Turns()
 
 
+def _traced(args: tuple) -> bool:
+    """True when some leaf of `args` is a tracer (the call is inside `jit`/`vmap`/`grad`)."""
+    return any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree_util.tree_leaves(args))
+
+
 def _stored_call(args: tuple):
     """(leaves, signature) of a call the store serves, signature = (tree, avals) (this process's
     key: no disk key, no file access); None when the store is off or the call is traced."""
     if _DIRECTORY is None:
         return None
-    leaves, in_tree = jax.tree_util.tree_flatten(args)
-    if any(isinstance(leaf, jax.core.Tracer) for leaf in leaves):
+    if _traced(args):
         return None
+    leaves, in_tree = jax.tree_util.tree_flatten(args)
     return leaves, (in_tree, tuple(_typeof(leaf) for leaf in leaves))
 
 

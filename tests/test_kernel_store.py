@@ -58,10 +58,19 @@ def test_shapes_static_fields_and_static_keys_make_their_own_entries(store):
     np.testing.assert_allclose(cubed["value"], 24.0)
 
 
-def test_under_a_trace_it_is_the_plain_jit_and_differentiates(store):
-    stored = kernel_store.StoredJit(lambda pair, x: {"value": pair.scale * x ** pair.power}, "pair")
+@pytest.mark.parametrize("one_shot", [False, True])
+def test_under_a_trace_it_is_the_plain_jit_and_differentiates(store, monkeypatch, one_shot):
+    """Under a trace the kernel is a nested `jax.jit`, without its compiler options (JAX takes them only
+    on a top-level `jit`)."""
+    from flexwheel_jax import cache
+
+    for name, level in (("one_shot_compiler_options", 0), ("long_run_compiler_options", 1)):
+        monkeypatch.setattr(cache, name, lambda level=level: {"xla_backend_optimization_level": level})
+    stored = kernel_store.StoredJit(lambda pair, x: {"value": pair.scale * x ** pair.power}, "pair",
+                                    one_shot=one_shot)
     grad = jax.grad(lambda s: stored(Pair(s), jnp.asarray(2.0))["value"])(jnp.asarray(3.0))
     assert float(grad) == pytest.approx(4.0)
+    assert float(jax.jit(lambda s: stored(Pair(s), jnp.asarray(2.0))["value"])(3.0)) == pytest.approx(12.0)
     assert list(store.iterdir()) == []
 
 
