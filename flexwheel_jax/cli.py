@@ -108,7 +108,11 @@ def _table(title: str, slips, result) -> str:
 def predict(args) -> int:
     from .cache import enable_compilation_cache, use_fast_compile_options
 
-    use_fast_compile_options()          # cheaper XLA compilation, before the first computation (=default: off)
+    try:
+        use_fast_compile_options()      # cheaper XLA compilation, before the first computation (=default: off)
+    except ValueError as error:         # an unknown FLEXWHEEL_XLA_OPTIONS
+        print(f"flexwheel: error: {error}", file=sys.stderr)
+        return 2
     import jax
 
     if not args.float32:

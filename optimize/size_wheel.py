@@ -62,7 +62,11 @@ def main(argv=None) -> int:
     os.environ.setdefault("MPLBACKEND", "Agg")
     from flexwheel_jax.cache import enable_compilation_cache, use_fast_compile_options
 
-    use_fast_compile_options()          # cheaper XLA compilation, before the first computation (=default: off)
+    try:
+        use_fast_compile_options()      # cheaper XLA compilation, before the first computation (=default: off)
+    except ValueError as err:           # an unknown FLEXWHEEL_XLA_OPTIONS
+        print(f"error: {err}", file=sys.stderr)
+        return 2
     import jax
 
     jax.config.update("jax_enable_x64", True)

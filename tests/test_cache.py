@@ -247,3 +247,21 @@ run_entry_point(main)
                            "run_entry_point(lambda: print('table') or 5)"], capture_output=True, text=True,
                           cwd=ROOT, timeout=120)
     assert kept.returncode == 5 and kept.stdout == "table\n"
+
+
+def test_an_unknown_compile_mode_is_a_clear_error_of_the_entry_points(monkeypatch, capsys):
+    """`flexwheel predict` and size_wheel.py name the variable, its value and the valid values, exit 2,
+    and print no traceback (before any computation)."""
+    import importlib.util
+
+    from flexwheel_jax import cli
+
+    monkeypatch.setenv(cache.OPTIONS_VARIABLE, "quick")
+    spec = importlib.util.spec_from_file_location("size_wheel_script", ROOT / "optimize" / "size_wheel.py")
+    size_wheel = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(size_wheel)
+    for run in (lambda: cli.main(["predict"]), lambda: size_wheel.main(["--quiet"])):
+        assert run() == 2
+        err = capsys.readouterr().err
+        assert "FLEXWHEEL_XLA_OPTIONS='quick': expected one of fast, short-runs, default" in err
+        assert "Traceback" not in err
