@@ -143,9 +143,10 @@ class StoredJit:
 
     def _nested_jit(self) -> Callable:
         """`fn`'s `jax.jit` without compiler options, for a call under a trace (JAX accepts
-        compiler options only on a top-level `jit`: the enclosing computation's apply)."""
+        compiler options only on a top-level `jit`: the enclosing computation's apply); the
+        plain `jitted` itself when this kernel has none."""
         if self._nested is None:
-            self._nested = jax.jit(self.fn)
+            self._nested = self.jitted if self._compiler_options() is None else jax.jit(self.fn)
         return self._nested
 
     def _compiler_options(self) -> dict | None:
