@@ -157,9 +157,7 @@ class StoredJit:
     def __call__(self, *args):
         stored = _stored_call(args) if self.store else None
         if stored is None:
-            if _traced(args):
-                return self._nested_jit()(*args)
-            return self.jitted(*args)
+            return (self._nested_jit() if _traced(args) else self.jitted)(*args)
         leaves, signature = stored
         entry = self._calls.get(signature)
         if entry is None:
@@ -295,9 +293,14 @@ class _Turns:
 _TURNS = _Turns()
 
 
+def _any_tracer(leaves) -> bool:
+    """True when some leaf is a tracer (the call is inside `jit`/`vmap`/`grad`)."""
+    return any(isinstance(leaf, jax.core.Tracer) for leaf in leaves)
+
+
 def _traced(args: tuple) -> bool:
-    """True when some leaf of `args` is a tracer (the call is inside `jit`/`vmap`/`grad`)."""
-    return any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree_util.tree_leaves(args))
+    """`_any_tracer` of the leaves of `args`."""
+    return _any_tracer(jax.tree_util.tree_leaves(args))
 
 
 def _stored_call(args: tuple):
@@ -305,9 +308,9 @@ def _stored_call(args: tuple):
     key: no disk key, no file access); None when the store is off or the call is traced."""
     if _DIRECTORY is None:
         return None
-    if _traced(args):
-        return None
     leaves, in_tree = jax.tree_util.tree_flatten(args)
+    if _any_tracer(leaves):
+        return None
     return leaves, (in_tree, tuple(_typeof(leaf) for leaf in leaves))
 
 
