@@ -138,11 +138,8 @@ def plot_vs_slip(path, slips, curve: sens.Sensitivity, reference: sens.Sensitivi
 
 def main(argv=None) -> int:
     args = parse_args(argv)
-    model = fp.model_from_args(args)
+    wheel, soil, model = fp.design_point(args)
     out = fp.output_dir(args.out)
-    wheel = fw.Wheel(diameter=args.diameter, width=args.width, lam=args.lam)
-    soil = fw.JLU_M1.replace(gravity=args.gravity)
-    fw.validate_inputs(wheel, soil, args.load, args.slip, model=model)
     started = time.perf_counter()
 
     point = sens.elasticities(wheel, soil, args.load, args.slip, model=model)

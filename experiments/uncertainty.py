@@ -29,7 +29,6 @@ jax.config.update("jax_enable_x64", True)
 
 import numpy as np  # noqa: E402
 
-import flexwheel_jax as fw  # noqa: E402
 from flexwheel_jax import plotting as fp  # noqa: E402
 from flexwheel_jax import sensitivity as sens  # noqa: E402
 
@@ -110,11 +109,8 @@ def quantile_table(summary: sens.MonteCarloSummary) -> dict[str, list]:
 
 def main(argv=None) -> int:
     args = parse_args(argv)
-    model = fp.model_from_args(args)
+    wheel, soil, model = fp.design_point(args)
     out = fp.output_dir(args.out)
-    wheel = fw.Wheel(diameter=args.diameter, width=args.width, lam=args.lam)
-    soil = fw.JLU_M1.replace(gravity=args.gravity)
-    fw.validate_inputs(wheel, soil, args.load, args.slip, model=model)
 
     started = time.perf_counter()
     summary = sens.monte_carlo(wheel, soil, args.load, args.slip, cov=args.cov, samples=args.samples,

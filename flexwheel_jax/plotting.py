@@ -167,6 +167,22 @@ def add_design_point(parser: argparse.ArgumentParser, slip_help: str = "slip rat
     add_model_options(parser)
 
 
+def design_point(args):
+    """(wheel, soil, model) of the options added by `add_design_point`: the wheel (D, B, lambda; the
+    reference wheel's other fields) on JLU-M-1 at the given gravity, checked with `validate_inputs`
+    together with the load and slip (a clear SystemExit naming the field, its value and range)."""
+    from .params import JLU_M1, Wheel, validate_inputs
+
+    model = model_from_args(args)
+    wheel = Wheel(diameter=args.diameter, width=args.width, lam=args.lam)
+    soil = JLU_M1.replace(gravity=args.gravity)
+    try:
+        validate_inputs(wheel, soil, args.load, args.slip, model=model)
+    except ValueError as error:
+        raise SystemExit(f"error: {error}") from None
+    return wheel, soil, model
+
+
 def add_model_options(parser: argparse.ArgumentParser) -> None:
     """Add --contact, --sinkage, --bulldozing, --tread (the static choices of `fw.Model`; defaults per contact)."""
     from .model import BULLDOZING, CONTACTS, SINKAGES, TREADS

@@ -531,6 +531,29 @@ def _prepare(wheel: Wheel, soil: Soil, load, axes: dict, model: Model, nodes: in
     gradients = _check_gradients(gradients)
     if not isinstance(wheel, Wheel) or not isinstance(soil, Soil):
         raise ValueError("sweep(wheel, soil, load, ...): wheel must be a Wheel and soil a Soil")
+    base_np, swept = _fixed_and_swept(wheel, soil, model, _named_axes(load, axes))
+    static_model = Model(**model.choices())
+    if check:
+        _validate(base_np, swept, static_model)
+
+    devices = tuple(jax.devices())
+    geometry_axes = tuple(name for name in swept if name != "slip")
+    slip_values = swept["slip"] if "slip" in swept else base_np.pop("slip").reshape(1)
+    plan = _plan(geometry_axes, tuple(len(swept[name]) for name in geometry_axes), len(slip_values),
+                 static_model, int(nodes), gradients, chunk_size, len(devices), devices[0].platform)
+    mesh = _mesh(devices)
+    args = ({name: _replicated(value, mesh) for name, value in base_np.items()},
+            tuple(_replicated(swept[name], mesh) for name in geometry_axes),
+            _replicated(slip_values, mesh))
+    fixed = {name: float(value) for name, value in base_np.items()}
+    if "slip" not in swept:
+        fixed["slip"] = float(slip_values[0])
+    return _Prepared(plan=plan, mesh=mesh, args=args, swept=swept, fixed=fixed)
+
+
+def _named_axes(load, axes: dict) -> dict:
+    """The call's axes and overrides by name, the positional load first; raises for an unknown
+    name and for a missing or doubly given load or slip."""
     unknown = [name for name in axes if name not in AXIS_NAMES]
     if unknown:
         hint = (" (the Model's choices are static: sweep each model separately, model=fw.Model(...))"
@@ -548,7 +571,13 @@ def _prepare(wheel: Wheel, soil: Soil, load, axes: dict, model: Model, nodes: in
         raise ValueError("sweep: the load (N) is required, positionally or as load=[...]")
     if "slip" not in axes:
         raise ValueError("sweep: slip is required (a 1-D array of slips for an axis, or a scalar)")
+    return axes
 
+
+def _fixed_and_swept(wheel: Wheel, soil: Soil, model: Model, axes: dict) -> tuple[dict, dict]:
+    """({name: 0-d array} of every input that is not swept, {name: 1-D array} of the axes, in the
+    call's order), all in the call's float dtype; raises for a non-real, empty or >1-D axis and for
+    a traced or non-scalar field of the wheel, soil or model."""
     base_values = ({f: getattr(wheel, f) for f in WHEEL_FIELDS} | {f: getattr(soil, f) for f in SOIL_FIELDS}
                    | {f: getattr(model, f) for f in MODEL_FIELDS})
     swept: dict[str, np.ndarray] = {}
@@ -573,20 +602,16 @@ def _prepare(wheel: Wheel, soil: Soil, load, axes: dict, model: Model, nodes: in
                              f"(shape {np.shape(value)}); sweep it as an axis instead")
     dtype = _float_dtype(list(base_values.values()) + list(swept.values()))
     base_np = {name: np.asarray(value, dtype) for name, value in base_values.items() if name not in swept}
-    swept = {name: np.asarray(value, dtype) for name, value in swept.items()}
-    static_model = Model(**model.choices())
-    if check:
-        _validate(base_np, swept, static_model)
+    return base_np, {name: np.asarray(value, dtype) for name, value in swept.items()}
 
-    devices = tuple(jax.devices())
-    geometry_axes = tuple(name for name in swept if name != "slip")
-    geometry_shape = tuple(len(swept[name]) for name in geometry_axes)
-    slip_values = swept["slip"] if "slip" in swept else base_np.pop("slip").reshape(1)
-    slip_count = len(slip_values)
+
+def _plan(geometry_axes: tuple[str, ...], geometry_shape: tuple[int, ...], slip_count: int, model: Model,
+          nodes: int, gradients: tuple[str, ...], chunk_size: int | None, device_count: int,
+          platform: str) -> _Plan:
+    """The batches of a sweep of that shape over `device_count` devices (the module docstring)."""
     point_count = math.prod(geometry_shape) * slip_count
     if point_count >= 2**31:
         raise ValueError(f"sweep: {point_count} points exceed 2^31 - 1; split the grid")
-    platform = devices[0].platform
     default_chunk = GRADIENT_CHUNK_SIZE if gradients else DEFAULT_CHUNK_SIZE
     chunk = _by_platform(default_chunk, platform) if chunk_size is None else int(chunk_size)
     if chunk < 1:
@@ -598,25 +623,17 @@ def _prepare(wheel: Wheel, soil: Soil, load, axes: dict, model: Model, nodes: in
     # solves their slips in order (`_along_slips`), in batches of `iteration` geometries.
     slip_scan = model.sinkage == "equilibrium" and slip_count > 1
     if slip_scan:
-        batch, rows = _split(-(-geometry_count // len(devices)), iteration)
+        batch, rows = _split(-(-geometry_count // device_count), iteration)
         per_device = rows * slip_count
     else:
         batch = iteration if model.sinkage == "equilibrium" else chunk
-        batch, per_device = _split(-(-point_count // len(devices)), batch)
+        batch, per_device = _split(-(-point_count // device_count), batch)
     static_batch, static_count = _split(min(geometry_count, (per_device - 1) // slip_count + 2),
                                         iteration)
-    plan = _Plan(geometry_axes=geometry_axes, geometry_shape=geometry_shape, slip_count=slip_count,
-                 model=static_model, nodes=int(nodes), gradients=gradients,
+    return _Plan(geometry_axes=geometry_axes, geometry_shape=geometry_shape, slip_count=slip_count,
+                 model=model, nodes=nodes, gradients=gradients,
                  chunk=batch, per_device=per_device, static_chunk=static_batch,
                  geometries_per_device=static_count, slip_scan=slip_scan)
-    mesh = _mesh(devices)
-    args = ({name: _replicated(value, mesh) for name, value in base_np.items()},
-            tuple(_replicated(swept[name], mesh) for name in geometry_axes),
-            _replicated(slip_values, mesh))
-    fixed = {name: float(value) for name, value in base_np.items()}
-    if "slip" not in swept:
-        fixed["slip"] = float(slip_values[0])
-    return _Prepared(plan=plan, mesh=mesh, args=args, swept=swept, fixed=fixed)
 
 
 def _run(prepared: _Prepared, slip_axis: int | None = None, arranged: bool = False):

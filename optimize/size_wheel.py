@@ -59,58 +59,22 @@ def parse_args(argv=None):
 
 def main(argv=None) -> int:
     args = parse_args(argv)
-    os.environ.setdefault("MPLBACKEND", "Agg")
-    from flexwheel_jax.cache import enable_compilation_cache, use_fast_compile_options
-
     try:
-        use_fast_compile_options()      # cheaper XLA compilation, before the first computation (=default: off)
-    except ValueError as err:           # an unknown FLEXWHEEL_XLA_OPTIONS
+        problem = _start(args)
+        points = _front_points(args, problem)
+    except UsageError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    import jax
-
-    jax.config.update("jax_enable_x64", True)
-    enable_compilation_cache()          # warm runs load the compiled kernels ($FLEXWHEEL_CACHE_DIR, =off)
     import flexwheel_jax.design as fwd
 
-    try:
-        problem = fwd.load_problem(args.problem)
-    except fwd.ProblemError as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
-    if args.starts < 1:
-        print("error: --starts must be >= 1", file=sys.stderr)
-        return 2
-    if args.grid is None:
-        args.grid = default_grid(problem)
     json_path = Path(args.json) if args.json else OUT / f"{problem.name}.json"
     plot_path = None if args.no_plot else (Path(args.plot) if args.plot else OUT / f"{problem.name}.png")
-    front_wanted = problem.mission is not None and (args.pareto or problem.pareto is not None)
-    if (args.pareto or args.points) and problem.mission is None:
-        print("error: --pareto needs a mission problem ([vehicle] and [[conditions]])", file=sys.stderr)
-        return 2
-    if (args.pareto or args.points) and problem.uncertainty is not None:
-        print("error: --pareto: robust Pareto fronts are not supported; drop [uncertainty] to trace the "
-              "nominal front", file=sys.stderr)
-        return 2
-    points = args.points or (problem.pareto[1] if problem.pareto else 16)
-    if front_wanted and not 3 <= points <= 256:
-        print("error: --points must be in [3, 256]", file=sys.stderr)
-        return 2
     # One kernel width for the optimum and the front's lanes: one compilation serves both.
-    options = fwd.Options(starts=args.starts, lanes=(points - 2) if front_wanted else 0)
+    options = fwd.Options(starts=args.starts, lanes=(points - 2) if points else 0)
     print(problem.describe())
     print()
 
-    # The kernels load in background threads, traced one at a time in this order and compiled side
-    # by side: the optimiser's first, so that it is ready first (kernel_store.StoredJit.prefetch).
-    fwd.prefetch_optimizer(problem, options)
-    if problem.mission is None:
-        fwd.prefetch_model_spread(problem)
-    if plot_path is not None:               # queued after the spread's kernels: the figure comes last
-        _import_in_background("matplotlib.pyplot")
-        if _grid_kernel(problem) == "values":
-            fwd.prefetch_values(problem, options)
+    _prefetch(problem, options, figure=plot_path is not None)
     compile_seconds = fwd.warm_up(problem, options)
     print(f"compiled the optimiser in {compile_seconds:.1f} s", flush=True)
     started = time.perf_counter()
@@ -127,25 +91,92 @@ def main(argv=None) -> int:
         _add_to_json(json_path, model_spread=spread)
     print(f"wrote {json_path}")
     front_seconds = None
-    if front_wanted:
+    if points:
         front_seconds = _front(problem, options, points, json_path, plot_path, args.quiet)
 
     plot_seconds = 0.0
     if plot_path is not None:
         started = time.perf_counter()
-        draw(problem, result, plot_path, grid=args.grid, options=options, progress=not args.quiet)
-        print(f"wrote {plot_path}")
-        if result.robust_samples is not None:
-            from flexwheel_jax.plotting import robust_figure
-
-            figure = plot_path.with_name(plot_path.stem + "_robust.png")
-            robust_figure(result, figure)
-            print(f"wrote {figure}")
+        _figures(problem, result, plot_path, args.grid, options, progress=not args.quiet)
         plot_seconds = time.perf_counter() - started
     front_words = "" if front_seconds is None else f", Pareto front {front_seconds:.1f} s"
     print(f"timings: compile {compile_seconds:.1f} s, optimise {solve_seconds:.2f} s (after compilation)"
           f"{front_words}, figure {plot_seconds:.1f} s ({args.grid}x{args.grid} evaluations)")
     return 0 if result.feasible else 1
+
+
+class UsageError(ValueError):
+    """A bad argument, problem file or FLEXWHEEL_XLA_OPTIONS value: one error line, exit status 2."""
+
+
+def _start(args):
+    """Set up JAX as the scripts run it (compile options before the first computation, float64, the
+    persistent compilation cache) and read the problem; completes `args.grid`. Raises `UsageError`."""
+    from flexwheel_jax.cache import enable_compilation_cache, use_fast_compile_options
+
+    os.environ.setdefault("MPLBACKEND", "Agg")
+    try:
+        use_fast_compile_options()      # cheaper XLA compilation, before the first computation (=default: off)
+    except ValueError as err:           # an unknown FLEXWHEEL_XLA_OPTIONS
+        raise UsageError(str(err)) from None
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    enable_compilation_cache()          # warm runs load the compiled kernels ($FLEXWHEEL_CACHE_DIR, =off)
+    import flexwheel_jax.design as fwd
+
+    try:
+        problem = fwd.load_problem(args.problem)
+    except fwd.ProblemError as err:
+        raise UsageError(str(err)) from None
+    if args.starts < 1:
+        raise UsageError("--starts must be >= 1")
+    if args.grid is None:
+        args.grid = default_grid(problem)
+    return problem
+
+
+def _front_points(args, problem) -> int:
+    """Points of the Pareto front to trace: 0 for none ([pareto] of the file, or --pareto/--points;
+    16 by default). Raises `UsageError` for a front the problem cannot have."""
+    if (args.pareto or args.points) and problem.mission is None:
+        raise UsageError("--pareto needs a mission problem ([vehicle] and [[conditions]])")
+    if (args.pareto or args.points) and problem.uncertainty is not None:
+        raise UsageError("--pareto: robust Pareto fronts are not supported; drop [uncertainty] to trace the "
+                         "nominal front")
+    if problem.mission is None or not (args.pareto or problem.pareto is not None):
+        return 0
+    points = args.points or (problem.pareto[1] if problem.pareto else 16)
+    if not 3 <= points <= 256:
+        raise UsageError("--points must be in [3, 256]")
+    return points
+
+
+def _prefetch(problem, options, figure: bool) -> None:
+    """Start the kernels' loads in background threads, traced one at a time in this order and
+    compiled side by side: the optimiser's first, so that it is ready first
+    (kernel_store.StoredJit.prefetch), then the model-form spread's, then the figure's."""
+    import flexwheel_jax.design as fwd
+
+    fwd.prefetch_optimizer(problem, options)
+    if problem.mission is None:
+        fwd.prefetch_model_spread(problem)
+    if figure:                              # queued after the spread's kernels: the figure comes last
+        _import_in_background("matplotlib.pyplot")
+        if _grid_kernel(problem) == "values":
+            fwd.prefetch_values(problem, options)
+
+
+def _figures(problem, result, plot_path: Path, grid: int, options, progress: bool) -> None:
+    """Draw and write the objective map, and for a robust problem the distributions' figure."""
+    draw(problem, result, plot_path, grid=grid, options=options, progress=progress)
+    print(f"wrote {plot_path}")
+    if result.robust_samples is not None:
+        from flexwheel_jax.plotting import robust_figure
+
+        figure = plot_path.with_name(plot_path.stem + "_robust.png")
+        robust_figure(result, figure)
+        print(f"wrote {figure}")
 
 
 def _front(problem, options, points, json_path: Path, plot_path, quiet: bool) -> float:

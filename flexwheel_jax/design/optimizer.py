@@ -157,20 +157,6 @@ def _kernel(config: ModelConfig, memory_size: int, path_length: int, one_shot: b
     if key in _KERNELS:
         return _KERNELS[key]
 
-    def merit(v, mu, rho, objective_weight, free, data):
-        z = jnp.sin(v) ** 2
-        F, J, q = functions_and_jacobian(z, data, config)
-        g = F[1:]
-        t = jnp.maximum(0.0, mu + rho * g)
-        phi = objective_weight * F[0] + 0.5 * jnp.sum(t * t - mu * mu) / rho
-        dz_dv = jnp.sin(2.0 * v)
-        grad_z = (objective_weight * J[0] + t @ J[1:]) * free
-        valid = q["valid"] & jnp.isfinite(phi) & jnp.all(jnp.isfinite(grad_z))
-        offset = z - 0.5
-        phi = jnp.where(valid, phi, _INVALID_MERIT + jnp.sum(offset * offset * free))
-        grad_z = jnp.where(valid, grad_z, 2.0 * offset * free)
-        return phi, grad_z * dz_dv, grad_z, F, J, q, valid
-
     def solve(v0, mu, rho, active, limit_values, objective_weight, max_iter, gradient_tolerance, data):
         # optax is imported where the kernel is traced: a warm run loads the traced kernel from the
         # store and never imports it (0.12-0.17 s of every warm process).
@@ -180,23 +166,16 @@ def _kernel(config: ModelConfig, memory_size: int, path_length: int, one_shot: b
         dtype = v0.dtype
         data = data.replace(limit_values=limit_values)     # per lane: the epsilon rows of a Pareto front
         free = (data.upper > data.lower).astype(dtype)
-        F0, J0, q0 = placeholders(data, config)
         span = data.upper - data.lower
 
         def design(v):
             return data.lower + span * jnp.sin(v) ** 2
 
-        state = dict(
-            v=v0, phi=jnp.asarray(jnp.inf, dtype), grad=jnp.zeros_like(v0), direction=jnp.zeros_like(v0),
-            step=jnp.zeros((), dtype), lbfgs=_lbfgs_init(lbfgs, v0), it=jnp.asarray(-1, jnp.int32),
-            kicks=jnp.zeros((), jnp.int32),
-            evals=jnp.zeros((), jnp.int32), done=~active, F=F0, J=J0, q=q0,
-            valid=jnp.asarray(False), path=jnp.zeros((path_length, 3), dtype),
-            gmax=jnp.asarray(jnp.inf, dtype))
+        state = _initial_state(v0, active, lbfgs, path_length, data, config)
 
         def body(s):
             trial = s["v"] + s["step"] * s["direction"]
-            phi_t, g_t, gz_t, F_t, J_t, q_t, valid_t = merit(trial, mu, rho, objective_weight, free, data)
+            phi_t, g_t, gz_t, F_t, J_t, q_t, valid_t = _merit(trial, mu, rho, objective_weight, free, data, config)
             first = jnp.isinf(s["phi"])
             slope = jnp.dot(s["grad"], s["direction"])
             armijo = phi_t <= s["phi"] + 1e-4 * s["step"] * slope
@@ -238,6 +217,38 @@ def _kernel(config: ModelConfig, memory_size: int, path_length: int, one_shot: b
                            (memory_size, path_length), one_shot=one_shot)
     _KERNELS[key] = kernel
     return kernel
+
+
+def _merit(v, mu, rho, objective_weight, free, data, config: ModelConfig):
+    """The augmented-Lagrangian merit at the angles v (z = sin^2 v, scaled design): (phi, d phi/dv,
+    d phi/dz, F, J, quantities, valid), phi = w F_0 + sum(max(0, mu + rho g)^2 - mu^2) / (2 rho) over the
+    limit rows g = F[1:] (Powell-Hestenes-Rockafellar, multipliers mu, penalty rho; w = objective_weight),
+    over the free variables. An invalid design gets a finite bowl about z = 0.5 instead (no NaN)."""
+    z = jnp.sin(v) ** 2
+    F, J, q = functions_and_jacobian(z, data, config)
+    g = F[1:]
+    t = jnp.maximum(0.0, mu + rho * g)
+    phi = objective_weight * F[0] + 0.5 * jnp.sum(t * t - mu * mu) / rho
+    dz_dv = jnp.sin(2.0 * v)
+    grad_z = (objective_weight * J[0] + t @ J[1:]) * free
+    valid = q["valid"] & jnp.isfinite(phi) & jnp.all(jnp.isfinite(grad_z))
+    offset = z - 0.5
+    phi = jnp.where(valid, phi, _INVALID_MERIT + jnp.sum(offset * offset * free))
+    grad_z = jnp.where(valid, grad_z, 2.0 * offset * free)
+    return phi, grad_z * dz_dv, grad_z, F, J, q, valid
+
+
+def _initial_state(v0, active, lbfgs, path_length: int, data, config: ModelConfig) -> dict:
+    """The optimiser loop's state before its first evaluation at v0 (a lane with active False is done)."""
+    dtype = v0.dtype
+    F0, J0, q0 = placeholders(data, config)
+    return dict(
+        v=v0, phi=jnp.asarray(jnp.inf, dtype), grad=jnp.zeros_like(v0), direction=jnp.zeros_like(v0),
+        step=jnp.zeros((), dtype), lbfgs=_lbfgs_init(lbfgs, v0), it=jnp.asarray(-1, jnp.int32),
+        kicks=jnp.zeros((), jnp.int32),
+        evals=jnp.zeros((), jnp.int32), done=~active, F=F0, J=J0, q=q0,
+        valid=jnp.asarray(False), path=jnp.zeros((path_length, 3), dtype),
+        gmax=jnp.asarray(jnp.inf, dtype))
 
 
 def _lbfgs_direction(lbfgs, s, trial, g_t, free, first):
@@ -710,19 +721,9 @@ def _optimize(problem, options, runner, bar, started, z0=None, per_lane=False):
             count = int(out["it"][k]) + 1
             paths[k].extend(np.asarray(out["path"][k][1:count]))
             inner_iterations[k] += max(count - 1, 0)
-        g = state.F[:, 1:]
-        mu_new = np.maximum(0.0, mu + rho[:, None] * g)
-        mu = np.where(active[:, None], mu_new, mu)
-        residuals = kkt_residuals(state.v, state.F, state.J, mu, runner.data)
-        for name in kkt:
-            kkt[name] = np.where(active, residuals[name], kkt[name])
+        mu, rho, kkt, converged, previous_excess = _outer_update(state, mu, rho, active, previous_excess, kkt,
+                                                                 runner, options)
         excess = kkt["feasibility"]
-        converged = (state.valid & (kkt["stationarity"] <= options.kkt_tolerance)
-                     & (excess <= options.feasibility_tolerance)
-                     & (kkt["complementarity"] <= options.kkt_tolerance) & runner.real)
-        slow = excess > 0.25 * previous_excess
-        rho = np.where(active & slow, np.minimum(rho * options.penalty_growth, options.penalty_max), rho)
-        previous_excess = np.where(active, excess, previous_excess)
         active = runner.real & ~converged
         objective = -state.F[:, 0] * scale
         feasible = state.valid & (excess <= options.report_feasibility_tolerance) & runner.real
@@ -739,6 +740,24 @@ def _optimize(problem, options, runner, bar, started, z0=None, per_lane=False):
     if per_lane:
         return [build(k) for k in np.flatnonzero(runner.real)]
     return build(None)
+
+
+def _outer_update(state, mu, rho, active, previous_excess, kkt, runner, options):
+    """The augmented Lagrangian's update after the inner solves of the `active` lanes: multipliers
+    mu <- max(0, mu + rho g) (g = the limit rows F[1:]) and KKT residuals (`kkt_residuals`) of those
+    lanes; converged: valid, stationarity and complementarity within `kkt_tolerance`, limits within
+    `feasibility_tolerance`; the penalty rho grows by `penalty_growth` (up to `penalty_max`) where the
+    limits' excess fell by less than 4x. Returns (mu, rho, kkt, converged, previous_excess)."""
+    mu = np.where(active[:, None], np.maximum(0.0, mu + rho[:, None] * state.F[:, 1:]), mu)
+    residuals = kkt_residuals(state.v, state.F, state.J, mu, runner.data)
+    kkt = {name: np.where(active, residuals[name], value) for name, value in kkt.items()}
+    excess = kkt["feasibility"]
+    converged = (state.valid & (kkt["stationarity"] <= options.kkt_tolerance)
+                 & (excess <= options.feasibility_tolerance)
+                 & (kkt["complementarity"] <= options.kkt_tolerance) & runner.real)
+    slow = excess > 0.25 * previous_excess
+    rho = np.where(active & slow, np.minimum(rho * options.penalty_growth, options.penalty_max), rho)
+    return mu, rho, kkt, converged, np.where(active, excess, previous_excess)
 
 
 def _tractions_per_evaluation(problem: Problem) -> int:
