@@ -6,7 +6,8 @@
 --model chooses the contact family (repeatable: flexible, rigid, wong_reece, wong_reece+lugs);
 --sinkage the sinkage model of the source's contacts (repeatable); --bulldozing and --tread
 override the family's default terms. Without --model it prints the flexible and rigid
-wheels with both sinkage models, which is the reference wheel's traction table.
+wheels with both sinkage models, which is the reference wheel's traction table. --json prints
+the same results as JSON (SI units; null where a slip is invalid, with its status and reasons).
 """
 
 from __future__ import annotations
@@ -139,17 +140,8 @@ def predict(args) -> int:
     out = [(title, model, fw.traction(wheel, soil, args.load, slips, model=model, check=False))
            for title, model in models]
     if args.json:
-        payload = {
-            "inputs": {k: v for k, v in vars(args).items() if k not in ("command", "json")},
-            "results": [
-                {"title": title, "model": model.choices(), "slip": list(map(float, args.slip)),
-                 "valid": [bool(v) for v in result.valid],
-                 **{name: [float(v) for v in getattr(result, name)] for name, *_ in QUANTITIES}}
-                for title, model, result in out
-            ],
-        }
-        print(json.dumps(payload, indent=2))
-        return 0
+        print(json.dumps(_payload(args, out), indent=2, allow_nan=False))
+        return _exit_status(out, "in the JSON")
     print(f"D = {args.diameter} m, B = {args.width} m, lambda = {args.lam}, W = {args.load} N, "
           f"JLU-M-1, g = {args.gravity} m/s^2")
     for title, _, result in out:
@@ -158,11 +150,29 @@ def predict(args) -> int:
     return _exit_status(out)
 
 
-def _exit_status(out) -> int:
-    """1 when some table has no valid slip (its reasons are in the table), else 0."""
+def _payload(args, out) -> dict:
+    """The JSON of `predict --json`: the inputs, and per model its slips, their validity, status
+    bits and reasons (`status.describe`; an empty list for a valid slip), and every quantity in SI
+    units, null at an invalid slip (the model's placeholder numbers never reach the output)."""
+    from .status import describe
+
+    def entry(title, model, result):
+        valid = [bool(v) for v in result.valid]
+        status = [int(s) for s in result.status]
+        return {"title": title, "model": model.choices(), "slip": list(map(float, args.slip)), "valid": valid,
+                "status": status, "reasons": [describe(s) if s else [] for s in status],
+                **{name: [float(v) if ok else None for v, ok in zip(getattr(result, name), valid)]
+                   for name, *_ in QUANTITIES}}
+
+    return {"inputs": {k: v for k, v in vars(args).items() if k not in ("command", "json")},
+            "results": [entry(*item) for item in out]}
+
+
+def _exit_status(out, where: str = "in the table") -> int:
+    """1 when some model has no valid slip (its reasons are `where`), else 0."""
     empty = [title for title, _, result in out if not any(map(bool, result.valid))]
     if empty:
-        print(f"flexwheel: error: no valid slip for the {'; '.join(empty)} (reasons in the table)", file=sys.stderr)
+        print(f"flexwheel: error: no valid slip for the {'; '.join(empty)} (reasons {where})", file=sys.stderr)
         return 1
     return 0
 

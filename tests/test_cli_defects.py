@@ -3,13 +3,17 @@
 1. A table whose every slip is invalid prints the reasons and exits 1 (was a TypeError in `cli._table`).
 2. An invalid slip's reason does not widen the table's columns.
 3. A progress bar on a stream that is not a terminal writes plain lines, never carriage returns.
+4. (Found later) `--json` wrote the model's placeholder numbers at invalid slips, and exited 0 with
+   no valid slip: now null, with the status and reasons, and the table's exit status.
 """
 
 from __future__ import annotations
 
 import io
+import json
 from pathlib import Path
 
+import flexwheel_jax as fw
 from flexwheel_jax import cli
 from flexwheel_jax.status import MESSAGES, NO_STATIC_EQUILIBRIUM
 from flexwheel_jax.sensitivity import progress_bar
@@ -92,3 +96,21 @@ def test_optimizer_progress_to_a_non_tty_stderr_has_no_carriage_returns(capsys):
     assert "\r" not in err
     lines = [line for line in err.splitlines() if line.startswith("sizing")]
     assert lines[0] == "sizing: started" and lines[-1].startswith("sizing: done at iteration ") and len(lines) == 2
+
+
+def test_json_of_invalid_slips_has_null_numbers_reasons_and_the_exit_status(capsys):
+    """--json: an invalid slip's quantities are null (never the model's placeholders), with its status
+    bits and reasons; a model with no valid slip exits 1, as its table does."""
+    assert cli.main(["predict", "--load", "60000", "--slip", "0", "0.9", "--model", "flexible",
+                     "--sinkage", "lyasko", "--json"]) == 0
+    (entry,) = json.loads(capsys.readouterr().out)["results"]
+    assert entry["valid"] == [True, False] and entry["status"][0] == 0 and entry["status"][1] != 0
+    assert entry["reasons"][0] == [] and entry["reasons"][1] == fw.status.describe(entry["status"][1])
+    assert entry["drawbar_pull"][1] is None and entry["sinkage"][1] is None
+    assert isinstance(entry["drawbar_pull"][0], float)
+    assert cli.main(["predict", "--load", "1e7", "--slip", "0.1", "0.5", "--model", "flexible", "--sinkage",
+                     "lyasko", "--json"]) == 1
+    captured = capsys.readouterr()
+    (entry,) = json.loads(captured.out)["results"]
+    assert not any(entry["valid"]) and all(v is None for v in entry["torque"]) and all(entry["reasons"])
+    assert "no valid slip" in captured.err and "reasons in the JSON" in captured.err
