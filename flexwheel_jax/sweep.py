@@ -34,8 +34,9 @@ inputs are replicated, outputs carry `NamedSharding(mesh, P("points"))`). Each d
 Both stages run in batches inside one `jit` (`jax.lax.map` with `batch_size`): the traction
 stage in batches of `chunk_size` points (default 1024 on CPU, 256 with gradients, 65536 on
 GPU/TPU); on CPU the stages with a per-point root iteration (the static balance; the
-"equilibrium" traction) in batches of at most 128 (`ITERATION_BATCH`), because a vmapped
-iteration runs until its slowest lane converges.
+"equilibrium" traction without a slip axis) in batches of at most 128 (`ITERATION_BATCH`),
+because a vmapped iteration runs until its slowest lane converges, and the slip scan in
+batches of at most 256 rows (`SCAN_ROWS`), whose lanes all start next to their roots.
 Batches are equal-sized (the block is padded by < 1 point per batch), so there is one loop
 body to compile. The working memory is therefore bounded independently of the grid size:
 
@@ -97,7 +98,7 @@ from .quadrature import DEFAULT_NODES
 from .static import StaticState, solve_static
 from .traction import Traction, traction_from_static
 
-__all__ = ["Sweep", "sweep", "AXIS_NAMES", "TRACTION_FIELDS", "GRADIENT_FIELDS", "DEFAULT_CHUNK_SIZE", "ITERATION_BATCH",
+__all__ = ["Sweep", "sweep", "AXIS_NAMES", "TRACTION_FIELDS", "GRADIENT_FIELDS", "DEFAULT_CHUNK_SIZE", "ITERATION_BATCH", "SCAN_ROWS",
            "SingleDeviceWarning"]
 
 WHEEL_FIELDS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(Wheel))
@@ -118,6 +119,13 @@ GRADIENT_CHUNK_SIZE = {"cpu": 256, "default": 65536}
 #: slowest lane has converged, so on CPU smaller batches waste fewer steps (measured on 2
 #: cores: 32-256 is best; batches of 8192 cost ~1.6-2x the CPU time). No cap on accelerators.
 ITERATION_BATCH = {"cpu": 128, "default": None}
+#: Rows (geometries) side by side in the slip scan of a per-point vertical balance (`_along_slips`),
+#: by platform, at most the batch size: each scan step is one vmapped vertical-balance solve of that
+#: many points, nearly all converging in one coarse Newton step. Measured on 2 cores (64^3 equilibrium
+#: sweep, in-process, 10 interleaved rounds of best-of-3 each, median round): 128 rows 0.274-0.278 s,
+#: 256 rows 0.264-0.273 s (three runs), 512 rows 0.269 s (one); Wong-Reece 0.227 s at 128, 0.222 s at
+#: 256 (docs/performance.md).
+SCAN_ROWS = {"cpu": 256, "default": None}
 
 
 def _by_platform(table: dict, platform: str):
@@ -623,7 +631,7 @@ def _plan(geometry_axes: tuple[str, ...], geometry_shape: tuple[int, ...], slip_
     # solves their slips in order (`_along_slips`), in batches of `iteration` geometries.
     slip_scan = model.sinkage == "equilibrium" and slip_count > 1
     if slip_scan:
-        batch, rows = _split(-(-geometry_count // device_count), iteration)
+        batch, rows = _split(-(-geometry_count // device_count), min(chunk, _by_platform(SCAN_ROWS, platform) or chunk))
         per_device = rows * slip_count
     else:
         batch = iteration if model.sinkage == "equilibrium" else chunk
@@ -682,7 +690,8 @@ def sweep(wheel: Wheel, soil: Soil, load: ArrayLike | None = None, /, *,
             65536 on accelerators; with `gradients`, `GRADIENT_CHUNK_SIZE`: 256 on CPU); bounds
             the working memory to ~1 MB + 1.4 kB * chunk_size per device (float64, default
             nodes; see the module docstring). On CPU the iterative stages use batches of at
-            most `ITERATION_BATCH` = 128.
+            most `ITERATION_BATCH` = 128, the slip scan of a vertical balance in batches of at most
+            `SCAN_ROWS` = 256 rows.
         check: raise `ValueError` for values outside their valid range (default); with
             False they are flagged per point with `status.INVALID_INPUT` instead.
         gradients: names of inputs (any of `AXIS_NAMES`, swept or fixed) to differentiate every
