@@ -157,7 +157,10 @@ class StoredJit:
     def __call__(self, *args):
         stored = _stored_call(args) if self.store else None
         if stored is None:
-            return (self._nested_jit() if _traced(args) else self.jitted)(*args)
+            # Only a kernel with compiler options has a separate nested jit; the others skip the
+            # argument traversal that finds out whether the call is traced.
+            nested = self._nested_jit()
+            return (nested if nested is not self.jitted and _traced(args) else self.jitted)(*args)
         leaves, signature = stored
         entry = self._calls.get(signature)
         if entry is None:

@@ -130,6 +130,8 @@ SCAN_ROWS = {"cpu": 256, "default": None}
 
 def _by_platform(table: dict, platform: str):
     return table.get(platform, table["default"])
+
+
 TRACTION_FIELDS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(Traction))
 #: The float outputs of `Traction`, the quantities `sweep(..., gradients=...)` differentiates.
 GRADIENT_FIELDS: tuple[str, ...] = tuple(name for name in TRACTION_FIELDS if name != "status")
@@ -624,14 +626,15 @@ def _plan(geometry_axes: tuple[str, ...], geometry_shape: tuple[int, ...], slip_
     chunk = _by_platform(default_chunk, platform) if chunk_size is None else int(chunk_size)
     if chunk < 1:
         raise ValueError(f"sweep: chunk_size = {chunk_size} must be >= 1")
-    iteration = min(chunk, _by_platform(ITERATION_BATCH, platform) or chunk)
+    capped = lambda table: min(chunk, _by_platform(table, platform) or chunk)
+    iteration = capped(ITERATION_BATCH)
     # Equal batches (no remainder batch: one loop body to compile); padding < one per batch.
     geometry_count = math.prod(geometry_shape)
     # A per-point vertical balance along a slip axis: each device takes whole geometries and
-    # solves their slips in order (`_along_slips`), in batches of `iteration` geometries.
+    # solves their slips in order (`_along_slips`), in batches of `SCAN_ROWS` geometries.
     slip_scan = model.sinkage == "equilibrium" and slip_count > 1
     if slip_scan:
-        batch, rows = _split(-(-geometry_count // device_count), min(chunk, _by_platform(SCAN_ROWS, platform) or chunk))
+        batch, rows = _split(-(-geometry_count // device_count), capped(SCAN_ROWS))
         per_device = rows * slip_count
     else:
         batch = iteration if model.sinkage == "equilibrium" else chunk

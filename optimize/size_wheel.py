@@ -137,8 +137,9 @@ def _start(args):
 
 
 def _front_points(args, problem) -> int:
-    """Points of the Pareto front to trace: 0 for none ([pareto] of the file, or --pareto/--points;
-    16 by default). Raises `UsageError` for a front the problem cannot have."""
+    """Points of the Pareto front to trace: 0 for none. A mission problem traces one with a [pareto]
+    section or --pareto; its size is --points, else the section's, else 16. Raises `UsageError` for
+    a front the problem cannot have (--pareto or --points without a mission, or with [uncertainty])."""
     if (args.pareto or args.points) and problem.mission is None:
         raise UsageError("--pareto needs a mission problem ([vehicle] and [[conditions]])")
     if (args.pareto or args.points) and problem.uncertainty is not None:

@@ -252,14 +252,12 @@ run_entry_point(main)
 def test_an_unknown_compile_mode_is_a_clear_error_of_the_entry_points(monkeypatch, capsys):
     """`flexwheel predict` and size_wheel.py name the variable, its value and the valid values, exit 2,
     and print no traceback (before any computation)."""
-    import importlib.util
+    from helpers import load_script
 
     from flexwheel_jax import cli
 
     monkeypatch.setenv(cache.OPTIONS_VARIABLE, "quick")
-    spec = importlib.util.spec_from_file_location("size_wheel_script", ROOT / "optimize" / "size_wheel.py")
-    size_wheel = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(size_wheel)
+    size_wheel = load_script(ROOT / "optimize" / "size_wheel.py", "size_wheel_script")
     for run in (lambda: cli.main(["predict"]), lambda: size_wheel.main(["--quiet"])):
         assert run() == 2
         err = capsys.readouterr().err

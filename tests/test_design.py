@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import problem_file_error
+from helpers import load_script, problem_file_error
 
 import flexwheel_jax as fw
 import flexwheel_jax.design as fwd
@@ -452,11 +452,7 @@ def test_evaluate_designs_reports_progress_in_plain_lines_off_a_terminal(capsys)
 
 
 def test_size_wheel_figure_grid_defaults_by_problem_kind():
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("size_wheel_script", SCRIPT)
-    script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(script)                 # no side effects: main() runs only as __main__
+    script = load_script(SCRIPT, "size_wheel_script")    # no side effects: main() runs only as __main__
     problems = ROOT / "optimize" / "problems"
     grids = {name: script.default_grid(fwd.load_problem(problems / f"{name}.toml"))
              for name in ("pressurized_rover", "pressurized_rover_robust", "pressurized_rover_mission",
