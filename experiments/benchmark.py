@@ -58,22 +58,24 @@ HERE = Path(__file__).resolve().parent
 
 
 def parse_args(argv=None):
+    from flexwheel_jax import script_arguments as arg   # imports JAX, but does not start its backend
+
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                      formatter_class=argparse.RawDescriptionHelpFormatter,
                                      epilog="\n\n".join(__doc__.split("\n\n")[1:]))
     parser.add_argument("--quick", action="store_true",
                         help="smoke test: 8^3 grid, 2 repeats, 6 SciPy points, 10 accuracy points, no memory probe")
-    parser.add_argument("--grid", type=int, default=None, help="points per axis of the slip x width x diameter grid (default 64)")
-    parser.add_argument("--repeats", type=int, default=None, help="timed repeats of each measurement; the best is kept (default 5)")
-    parser.add_argument("--scipy-points", type=int, default=None, help="grid points evaluated with SciPy (default 100)")
-    parser.add_argument("--accuracy-points", type=int, default=None, help="random points of the accuracy check (default 200)")
-    parser.add_argument("--load", type=float, default=3750.0, help="wheel load of the grid (N, default 3750)")
-    parser.add_argument("--nodes", type=int, default=None, help="quadrature nodes (default: the library default)")
-    parser.add_argument("--devices", type=int, default=None,
+    parser.add_argument("--grid", type=arg.count(2), default=None, help="points per axis of the slip x width x diameter grid (default 64)")
+    parser.add_argument("--repeats", type=arg.count(1), default=None, help="timed repeats of each measurement; the best is kept (default 5)")
+    parser.add_argument("--scipy-points", type=arg.count(1), default=None, help="grid points evaluated with SciPy (default 100)")
+    parser.add_argument("--accuracy-points", type=arg.count(1), default=None, help="random points of the accuracy check (default 200)")
+    parser.add_argument("--load", type=arg.quantity("load"), default=3750.0, help="wheel load of the grid (N, default 3750)")
+    parser.add_argument("--nodes", type=arg.count(2), default=None, help="quadrature nodes (default: the library default)")
+    parser.add_argument("--devices", type=arg.count(1), default=None,
                         help="JAX CPU devices (default: JAX_NUM_CPU_DEVICES if set, else the number of cores)")
     parser.add_argument("--no-memory", action="store_true", help="skip the peak-memory subprocess")
     parser.add_argument("--seed", type=int, default=0, help="seed of the random samples")
-    parser.add_argument("--out", type=Path, default=HERE / "out", help="output directory (default experiments/out)")
+    parser.add_argument("--out", type=arg.output_directory, default=HERE / "out", help="output directory (default experiments/out)")
     parser.add_argument("--memory-probe", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     defaults = dict(grid=8, repeats=2, scipy_points=6, accuracy_points=10) if args.quick else \
@@ -87,11 +89,12 @@ def parse_args(argv=None):
 
 
 ARGS = parse_args() if __name__ == "__main__" else None
-if ARGS is not None and "jax" not in sys.modules:
+import jax  # noqa: E402
+
+if ARGS is not None:        # before the first computation starts JAX's backend; children inherit the variable
     devices = ARGS.devices or int(os.environ.get("JAX_NUM_CPU_DEVICES", 0)) or os.cpu_count() or 1
     os.environ["JAX_NUM_CPU_DEVICES"] = str(devices)
-
-import jax  # noqa: E402
+    jax.config.update("jax_num_cpu_devices", devices)
 
 jax.config.update("jax_enable_x64", True)
 

@@ -33,6 +33,7 @@ import numpy as np  # noqa: E402
 
 import flexwheel_jax as fw  # noqa: E402
 from flexwheel_jax import plotting as fp  # noqa: E402
+from flexwheel_jax import script_arguments as arg  # noqa: E402
 from flexwheel_jax import sensitivity as sens  # noqa: E402
 from flexwheel_jax.calibrate import DATA_QUANTITIES, calibrate  # noqa: E402
 
@@ -47,15 +48,16 @@ def parse_args(argv=None):
     p.add_argument("--params", nargs="+", default=["lam", "rebound"], help="Wheel/Soil fields to fit")
     p.add_argument("--true", nargs="*", default=[], metavar="NAME=VALUE",
                    help="true values (SI) of fitted parameters; defaults lam=0.68 rebound=0.42, others +10 %%")
-    p.add_argument("--load", type=float, default=4000.0, help="test load W (N)")
-    p.add_argument("--rows", type=int, default=16, help="number of test slips")
-    p.add_argument("--slip-min", type=float, default=0.05, help="smallest test slip (-)")
-    p.add_argument("--slip-max", type=float, default=0.8, help="largest test slip (-)")
-    p.add_argument("--noise", type=float, default=0.03, help="noise std as a fraction of each quantity's RMS")
-    p.add_argument("--missing", type=float, default=0.1, help="fraction of measurement cells left empty")
+    p.add_argument("--load", type=arg.quantity("load"), default=4000.0, help="test load W (N)")
+    p.add_argument("--rows", type=arg.count(2), default=16, help="number of test slips")
+    p.add_argument("--slip-min", type=arg.quantity("slip"), default=0.05, help="smallest test slip (-)")
+    p.add_argument("--slip-max", type=arg.quantity("slip"), default=0.8, help="largest test slip (-)")
+    p.add_argument("--noise", type=arg.number(0.0), default=0.03, help="noise std as a fraction of each quantity's RMS")
+    p.add_argument("--missing", type=arg.number(0.0, 1.0, high_closed=False), default=0.1, help="fraction of measurement cells left empty")
     p.add_argument("--seed", type=int, default=0, help="noise seed")
     fp.add_model_options(p)
     args = p.parse_args(argv)
+    arg.ordered(p, "--slip-min", args.slip_min, "--slip-max", args.slip_max)
     if args.quick:
         args.rows = min(args.rows, 8)
     return args

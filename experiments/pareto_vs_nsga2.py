@@ -45,12 +45,14 @@ INVALID_F, INVALID_G = 1e6, 1e3
 
 
 def parse_args(argv=None):
+    from flexwheel_jax import script_arguments as arg
+
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                      formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
-    parser.add_argument("--generations", type=int, default=300, help="NSGA-II generations per seed (default 300)")
-    parser.add_argument("--seeds", type=int, default=1, help="NSGA-II seeds 0..N-1 (default 1)")
-    parser.add_argument("--points", type=int, default=16, help="points of our front, extremes included (default 16)")
-    parser.add_argument("--out", default=str(DEFAULT_OUT), help="output directory of the CSV and markdown")
+    parser.add_argument("--generations", type=arg.count(1), default=300, help="NSGA-II generations per seed (default 300)")
+    parser.add_argument("--seeds", type=arg.count(1), default=1, help="NSGA-II seeds 0..N-1 (default 1)")
+    parser.add_argument("--points", type=arg.count(3, 256), default=16, help="points of our front, extremes included (default 16)")
+    parser.add_argument("--out", type=arg.output_directory, default=DEFAULT_OUT, help="output directory of the CSV and markdown")
     parser.add_argument("--figure", help="figure path (default: docs/figures/pareto_vs_nsga2.png; "
                                          "OUT/pareto_vs_nsga2.png with --quick or a non-default --out)")
     parser.add_argument("--quick", action="store_true", help="smoke test: 5 points, 10 generations")

@@ -32,15 +32,17 @@ import time
 
 
 def parse_args(argv=None):
+    from flexwheel_jax import script_arguments as arg
+
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                      formatter_class=argparse.RawDescriptionHelpFormatter,
                                      epilog="\n\n".join(__doc__.split("\n\n")[1:]))
-    parser.add_argument("--grid", type=int, default=32, help="points per axis (default 32)")
+    parser.add_argument("--grid", type=arg.count(1), default=32, help="points per axis (default 32)")
     parser.add_argument("--model", default="lyasko", choices=("lyasko", "equilibrium"), help="sinkage model")
-    parser.add_argument("--load", type=float, default=3750.0, help="wheel load (N)")
+    parser.add_argument("--load", type=arg.quantity("load"), default=3750.0, help="wheel load (N)")
     parser.add_argument("--kernels", action="store_true", help="also print the kernel profile of the dynamic stage")
-    parser.add_argument("--top", type=int, default=15, help="kernels to list (default 15)")
-    parser.add_argument("--repeats", type=int, default=5, help="timed repeats (best kept)")
+    parser.add_argument("--top", type=arg.count(1), default=15, help="kernels to list (default 15)")
+    parser.add_argument("--repeats", type=arg.count(1), default=5, help="timed repeats (best kept)")
     parser.add_argument("--json", action="store_true", help="print the stage profile as JSON")
     parser.add_argument("--micro", action="store_true",
                         help="also time single operations on a (16384, 32) node array (XLA CPU codegen effects)")

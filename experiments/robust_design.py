@@ -34,6 +34,7 @@ jax.config.update("jax_enable_x64", True)
 
 import flexwheel_jax.design as fwd  # noqa: E402
 from flexwheel_jax import plotting as fp  # noqa: E402
+from flexwheel_jax import script_arguments as arg  # noqa: E402
 from flexwheel_jax.design.report import robust_rows  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -47,7 +48,7 @@ def parse_args(argv=None):
                               quick_help="256 design samples, 4096 verification samples, 2 starts")
     parser.add_argument("--problem", type=Path, default=PROBLEM, help="robust problem file (default: %(default)s)")
     parser.add_argument("--figure", type=Path, help="distributions figure (default docs/figures/robust_design.png)")
-    parser.add_argument("--starts", type=int, default=8, help="starting points (default 8)")
+    parser.add_argument("--starts", type=arg.count(1), default=8, help="starting points (default 8)")
     args = parser.parse_args(argv)
     if args.quick:
         args.starts = min(args.starts, 2)

@@ -27,6 +27,7 @@ import numpy as np  # noqa: E402
 
 import flexwheel_jax as fw  # noqa: E402
 from flexwheel_jax import plotting as fp  # noqa: E402
+from flexwheel_jax import script_arguments as arg  # noqa: E402
 from flexwheel_jax import sensitivity as sens  # noqa: E402
 
 LABELS = {"drawbar_pull": "drawbar pull DP", "sinkage": "sinkage z'", "torque": "torque T"}
@@ -37,13 +38,14 @@ def parse_args(argv=None):
                          out_help="output directory (default experiments/out/)",
                          quick_help="small slip grid (smoke test)")
     fp.add_design_point(p)
-    p.add_argument("--slip-min", type=float, default=0.05, help="smallest slip of the slip curves (-)")
-    p.add_argument("--slip-max", type=float, default=0.8, help="largest slip of the slip curves (-)")
-    p.add_argument("--slip-points", type=int, default=64, help="number of slips in the slip curves")
-    p.add_argument("--perturbation", type=float, default=0.1,
+    p.add_argument("--slip-min", type=arg.quantity("slip"), default=0.05, help="smallest slip of the slip curves (-)")
+    p.add_argument("--slip-max", type=arg.quantity("slip"), default=0.8, help="largest slip of the slip curves (-)")
+    p.add_argument("--slip-points", type=arg.count(2), default=64, help="number of slips in the slip curves")
+    p.add_argument("--perturbation", type=arg.number(0.0, 1.0, low_closed=False, high_closed=False), default=0.1,
                    help="relative parameter change of the tornado chart (0.1 = -/+ 10 %%)")
-    p.add_argument("--top", type=int, default=8, help="parameters shown per panel of the slip plot")
+    p.add_argument("--top", type=arg.count(1), default=8, help="parameters shown per panel of the slip plot")
     args = p.parse_args(argv)
+    arg.ordered(p, "--slip-min", args.slip_min, "--slip-max", args.slip_max)
     if args.quick:
         args.slip_points = min(args.slip_points, 8)
     return args

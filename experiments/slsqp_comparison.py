@@ -33,16 +33,19 @@ DEFAULT_PROBLEMS = [ROOT / "optimize" / "problems" / "pressurized_rover.toml",
 
 
 def parse_args(argv=None):
+    from flexwheel_jax import script_arguments as arg
+
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                      formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
     parser.add_argument("problems", nargs="*", default=[str(p) for p in DEFAULT_PROBLEMS],
                         help="problem TOML files (default: the pressurized rover and two test problems)")
-    parser.add_argument("--starts", type=int, default=8, help="start points for both methods (default 8)")
-    parser.add_argument("--ftol", type=float, default=1e-10, help="SLSQP ftol (default 1e-10)")
-    parser.add_argument("--maxiter", type=int, default=200, help="SLSQP iterations per start (default 200)")
+    parser.add_argument("--starts", type=arg.count(1), default=8, help="start points for both methods (default 8)")
+    parser.add_argument("--ftol", type=arg.number(0.0, low_closed=False), default=1e-10, help="SLSQP ftol (default 1e-10)")
+    parser.add_argument("--maxiter", type=arg.count(1), default=200, help="SLSQP iterations per start (default 200)")
     parser.add_argument("--sinkage", "--sinkage-model", choices=("lyasko", "equilibrium"),
                         help="override every problem's sinkage model (its Model's sinkage)")
-    parser.add_argument("--out", default=str(ROOT / "experiments" / "out"), help="output directory")
+    parser.add_argument("--out", type=arg.output_directory, default=ROOT / "experiments" / "out",
+                        help="output directory")
     return parser.parse_args(argv)
 
 

@@ -33,6 +33,7 @@ import numpy as np  # noqa: E402
 
 import flexwheel_jax as fw  # noqa: E402
 from flexwheel_jax import plotting as fp  # noqa: E402
+from flexwheel_jax import script_arguments as arg  # noqa: E402
 from flexwheel_jax.sweep import TRACTION_FIELDS, sweep  # noqa: E402
 
 MODELS = ("lyasko", "equilibrium")
@@ -43,14 +44,14 @@ PANELS = ("sinkage", "drawbar_pull", "torque")
 def parse_args(argv=None):
     doc = __doc__.split("\n\n")
     parser = fp.script_parser(doc[0], epilog="\n\n".join(doc[1:]))
-    parser.add_argument("--load", type=float, default=4000.0, help="wheel load W (N), default 4000")
-    parser.add_argument("--diameter", type=float, default=1.0, help="wheel diameter D (m), default 1.0")
-    parser.add_argument("--width", type=float, default=0.3, help="wheel width B (m), default 0.3")
-    parser.add_argument("--lam", type=float, default=0.75, help="equivalent-width coefficient (-), default 0.75")
-    parser.add_argument("--gravity", type=float, default=9.81,
+    parser.add_argument("--load", type=arg.quantity("load"), default=4000.0, help="wheel load W (N), default 4000")
+    parser.add_argument("--diameter", type=arg.quantity("diameter"), default=1.0, help="wheel diameter D (m), default 1.0")
+    parser.add_argument("--width", type=arg.quantity("width"), default=0.3, help="wheel width B (m), default 0.3")
+    parser.add_argument("--lam", type=arg.quantity("lam"), default=0.75, help="equivalent-width coefficient (-), default 0.75")
+    parser.add_argument("--gravity", type=arg.quantity("gravity"), default=9.81,
                         help="gravity (m/s^2): 9.81 soil bin (default), 1.62 Moon")
-    parser.add_argument("--slip-max", type=float, default=0.8, help="largest slip (-), default 0.8")
-    parser.add_argument("--points", type=int, default=81, help="slip points (default 81; --quick: 9)")
+    parser.add_argument("--slip-max", type=arg.number(0.0, 1.0, low_closed=False, high_closed=False), default=0.8, help="largest slip (-), default 0.8")
+    parser.add_argument("--points", type=arg.count(2), default=81, help="slip points (default 81; --quick: 9)")
     args = parser.parse_args(argv)
     if args.quick:
         args.points = 9

@@ -30,6 +30,7 @@ jax.config.update("jax_enable_x64", True)
 import numpy as np  # noqa: E402
 
 from flexwheel_jax import plotting as fp  # noqa: E402
+from flexwheel_jax import script_arguments as arg  # noqa: E402
 from flexwheel_jax import sensitivity as sens  # noqa: E402
 
 
@@ -37,14 +38,15 @@ def parse_args(argv=None):
     p = fp.script_parser(__doc__.split("\n\n")[0], epilog=__doc__,
                          out_help="output directory (default experiments/out/)",
                          quick_help="2,000 draws (smoke test)")
-    p.add_argument("--samples", type=int, default=100_000, help="number of Monte Carlo draws")
-    p.add_argument("--cov", type=float, default=0.1, help="coefficient of variation of every perturbed field (-)")
-    p.add_argument("--fields", nargs="+", default=list(sens.UNCERTAIN_SOIL_FIELDS),
-                   help="fields to perturb (Soil, Wheel or Model float fields)")
+    p.add_argument("--samples", type=arg.count(1), default=100_000, help="number of Monte Carlo draws")
+    p.add_argument("--cov", type=arg.number(0.0), default=0.1, help="coefficient of variation of every perturbed field (-)")
+    p.add_argument("--fields", nargs="+", default=list(sens.UNCERTAIN_SOIL_FIELDS), choices=sens.PERTURBABLE_FIELDS,
+                   metavar="FIELD", help="fields to perturb (Soil, Wheel or Model float fields: "
+                                         f"{', '.join(sens.PERTURBABLE_FIELDS)})")
     p.add_argument("--seed", type=int, default=0, help="PRNG seed")
     fp.add_design_point(p, slip_help="design slip ratio i (-)")
-    p.add_argument("--chunk-size", type=int, default=sens.OUTPUT_BATCH, help="draws per vmapped call")
-    p.add_argument("--bins", type=int, default=120, help="histogram bins")
+    p.add_argument("--chunk-size", type=arg.count(1), default=sens.OUTPUT_BATCH, help="draws per vmapped call")
+    p.add_argument("--bins", type=arg.count(1), default=120, help="histogram bins")
     p.add_argument("--save-samples", action="store_true", help="also write every draw to a CSV")
     args = p.parse_args(argv)
     if args.quick:

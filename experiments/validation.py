@@ -35,6 +35,7 @@ import numpy as np  # noqa: E402
 
 import flexwheel_jax as fw  # noqa: E402
 from flexwheel_jax import plotting as fp  # noqa: E402
+from flexwheel_jax import script_arguments as arg  # noqa: E402
 from flexwheel_jax import validation as fv  # noqa: E402
 
 DEFAULT_DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "single_wheel_tests.csv"
@@ -48,7 +49,7 @@ def parse_args(argv=None):
     parser = fp.script_parser(doc[0], epilog="\n\n".join(doc[1:]),
                               quick_help="skip the cross-validated calibration; 11 slips per curve")
     parser.add_argument("--data", type=Path, default=DEFAULT_DATA, help=f"measured tests CSV [{DEFAULT_DATA}]")
-    parser.add_argument("--points", type=int, default=31, help="slips per model curve (default 31)")
+    parser.add_argument("--points", type=arg.count(2), default=31, help="slips per model curve (default 31)")
     args = parser.parse_args(argv)
     if args.quick:
         args.points = 11

@@ -46,6 +46,7 @@ import numpy as np  # noqa: E402
 
 import flexwheel_jax as fw  # noqa: E402
 from flexwheel_jax import plotting as fp  # noqa: E402
+from flexwheel_jax import script_arguments as arg  # noqa: E402
 from flexwheel_jax.sweep import sweep  # noqa: E402
 
 QUANTITIES = ("sinkage", "compaction_resistance", "bulldozing_resistance", "drawbar_pull")
@@ -67,20 +68,22 @@ NAMES = {"sinkage": "sinkage", "compaction_resistance": "compaction resistance",
 def parse_args(argv=None):
     doc = __doc__.split("\n\n")
     parser = fp.script_parser(doc[0], epilog="\n\n".join(doc[1:]))
-    parser.add_argument("--load", type=float, default=3750.0, help="wheel load W (N), default 3750")
-    parser.add_argument("--slip", type=float, default=0.2, help="design slip (-), default 0.2")
-    parser.add_argument("--check-slips", type=float, nargs="*", default=[0.1, 0.4, 0.6],
+    parser.add_argument("--load", type=arg.quantity("load"), default=3750.0, help="wheel load W (N), default 3750")
+    parser.add_argument("--slip", type=arg.quantity("slip"), default=0.2, help="design slip (-), default 0.2")
+    parser.add_argument("--check-slips", type=arg.quantity("slip"), nargs="*", default=[0.1, 0.4, 0.6],
                         help="further slips at which the trends are also checked (default 0.1 0.4 0.6)")
-    parser.add_argument("--width", type=float, nargs=2, default=[0.2, 0.55], metavar=("MIN", "MAX"),
+    parser.add_argument("--width", type=arg.quantity("width"), nargs=2, default=[0.2, 0.55], metavar=("MIN", "MAX"),
                         help="width range B (m), default 0.2 0.55")
-    parser.add_argument("--diameter", type=float, nargs=2, default=[0.8, 1.2], metavar=("MIN", "MAX"),
+    parser.add_argument("--diameter", type=arg.quantity("diameter"), nargs=2, default=[0.8, 1.2], metavar=("MIN", "MAX"),
                         help="diameter range D (m), default 0.8 1.2")
-    parser.add_argument("--points", type=int, nargs=2, default=[36, 41], metavar=("NB", "ND"),
+    parser.add_argument("--points", type=arg.count(2), nargs=2, default=[36, 41], metavar=("NB", "ND"),
                         help="grid points in width and diameter (default 36 41; --quick: 6 5)")
-    parser.add_argument("--lam", type=float, default=0.75, help="equivalent-width coefficient (-), default 0.75")
+    parser.add_argument("--lam", type=arg.quantity("lam"), default=0.75, help="equivalent-width coefficient (-), default 0.75")
     fp.add_model_options(parser)
-    parser.add_argument("--gravity", type=float, default=9.81, help="gravity (m/s^2), default 9.81 (soil bin)")
+    parser.add_argument("--gravity", type=arg.quantity("gravity"), default=9.81, help="gravity (m/s^2), default 9.81 (soil bin)")
     args = parser.parse_args(argv)
+    arg.ordered(parser, "--width MIN", args.width[0], "MAX", args.width[1])
+    arg.ordered(parser, "--diameter MIN", args.diameter[0], "MAX", args.diameter[1])
     if args.quick:
         args.points = [6, 5]
     return args

@@ -139,11 +139,12 @@ def script_parser(description: str, epilog: str | None = None, *, out_help: str 
         quick_help: help text of --quick, saying what the smoke-test run makes smaller.
     """
     from .cache import enable_compilation_cache
+    from .script_arguments import output_directory
 
     enable_compilation_cache()
     parser = argparse.ArgumentParser(description=description, epilog=epilog,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help=out_help)
+    parser.add_argument("--out", type=output_directory, default=DEFAULT_OUT, help=out_help)
     parser.add_argument("--quick", action="store_true", help=quick_help)
     return parser
 
@@ -156,14 +157,15 @@ def add_design_point(parser: argparse.ArgumentParser, slip_help: str = "slip rat
     Lyasko slip sinkage). SI units. `model_from_args(args)` turns the options into a `Model`.
     """
     from .params import REFERENCE_WHEEL          # the physics stays importable without matplotlib
+    from .script_arguments import quantity
 
-    parser.add_argument("--diameter", type=float, default=float(REFERENCE_WHEEL.diameter), help="wheel diameter D (m)")
-    parser.add_argument("--width", type=float, default=float(REFERENCE_WHEEL.width), help="wheel width B (m)")
-    parser.add_argument("--lam", type=float, default=float(REFERENCE_WHEEL.lam),
+    parser.add_argument("--diameter", type=quantity("diameter"), default=float(REFERENCE_WHEEL.diameter), help="wheel diameter D (m)")
+    parser.add_argument("--width", type=quantity("width"), default=float(REFERENCE_WHEEL.width), help="wheel width B (m)")
+    parser.add_argument("--lam", type=quantity("lam"), default=float(REFERENCE_WHEEL.lam),
                         help="equivalent-width coefficient lambda (-)")
-    parser.add_argument("--load", type=float, default=4000.0, help="vertical wheel load W (N)")
-    parser.add_argument("--slip", type=float, default=0.2, help=slip_help)
-    parser.add_argument("--gravity", type=float, default=9.81, help="gravity of the soil environment (m/s^2)")
+    parser.add_argument("--load", type=quantity("load"), default=4000.0, help="vertical wheel load W (N)")
+    parser.add_argument("--slip", type=quantity("slip"), default=0.2, help=slip_help)
+    parser.add_argument("--gravity", type=quantity("gravity"), default=9.81, help="gravity of the soil environment (m/s^2)")
     add_model_options(parser)
 
 

@@ -75,6 +75,8 @@ OPERATING_FIELDS: tuple[str, ...] = ("load", "slip")
 #: Every float input of the model, the order of the packed parameter vector (the `Model`'s
 #: coefficients a0, a1, lug_effect included).
 PARAMETERS: tuple[str, ...] = WHEEL_FIELDS + SOIL_FIELDS + MODEL_FIELDS + OPERATING_FIELDS
+#: The fields `monte_carlo` and `draw_parameters` can perturb: every float input but load and slip.
+PERTURBABLE_FIELDS: tuple[str, ...] = WHEEL_FIELDS + SOIL_FIELDS + MODEL_FIELDS
 #: SI unit of each parameter.
 PARAMETER_UNITS: dict[str, str] = {
     name: rng[4] for name, rng in {**WHEEL_RANGES, **SOIL_RANGES, **MODEL_RANGES, **OPERATING_RANGES}.items()
@@ -373,7 +375,7 @@ def _cov_per_field(cov, fields: Sequence[str]) -> dict[str, float]:
 
 def _check_fields(fields: Sequence[str]) -> tuple[str, ...]:
     fields = tuple(fields)
-    allowed = WHEEL_FIELDS + SOIL_FIELDS + MODEL_FIELDS
+    allowed = PERTURBABLE_FIELDS
     unknown = [f for f in fields if f not in allowed]
     if unknown:
         raise ValueError(f"unknown field(s) {unknown}; perturbable fields are {allowed}")

@@ -30,6 +30,7 @@ import os
 import sys
 import time
 from pathlib import Path
+from typing import Optional
 
 HERE = Path(__file__).resolve().parent
 DEFAULT_PROBLEM = HERE / "problems" / "pressurized_rover.toml"
@@ -37,6 +38,8 @@ OUT = HERE / "out"
 
 
 def parse_args(argv=None):
+    from flexwheel_jax.script_arguments import count
+
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                      formatter_class=argparse.RawDescriptionHelpFormatter,
                                      epilog="Problem file schema: see README, section 'Problem file schema'.")
@@ -45,15 +48,17 @@ def parse_args(argv=None):
     parser.add_argument("--json", metavar="OUT.json", help="result JSON (default optimize/out/<problem>.json)")
     parser.add_argument("--plot", metavar="OUT.png", help="figure (default optimize/out/<problem>.png)")
     parser.add_argument("--no-plot", action="store_true", help="skip the figure")
-    parser.add_argument("--starts", type=int, default=8, metavar="N", help="starting points solved at once (default 8)")
-    parser.add_argument("--grid", type=int, metavar="N",
+    parser.add_argument("--starts", type=count(1), default=8, metavar="N", help="starting points solved at once (default 8)")
+    parser.add_argument("--grid", type=count(2), metavar="N",
                         help="figure grid points per axis (default 41; 21 for a robust problem, 11 for a robust "
                              "mission: each grid design is a mission at every soil sample)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.add_argument("--pareto", action="store_true",
                         help="mission problems: trace the Pareto front ([pareto] of the file, else "
                              "total_wheel_mass against mission_energy, 16 points)")
-    parser.add_argument("--points", type=int, metavar="N", help="points of the Pareto front (overrides [pareto])")
+    parser.add_argument("--points", type=count(3, 256), metavar="N",
+                        help="mission problems: trace the Pareto front with N points, extremes included "
+                             "(3-256; overrides [pareto])")
     return parser.parse_args(argv)
 
 
@@ -62,13 +67,12 @@ def main(argv=None) -> int:
     try:
         problem = _start(args)
         points = _front_points(args, problem)
+        json_path, plot_path = _outputs(args, problem)
     except UsageError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     import flexwheel_jax.design as fwd
 
-    json_path = Path(args.json) if args.json else OUT / f"{problem.name}.json"
-    plot_path = None if args.no_plot else (Path(args.plot) if args.plot else OUT / f"{problem.name}.png")
     # One kernel width for the optimum and the front's lanes: one compilation serves both.
     options = fwd.Options(starts=args.starts, lanes=(points - 2) if points else 0)
     print(problem.describe())
@@ -100,8 +104,10 @@ def main(argv=None) -> int:
         _figures(problem, result, plot_path, args.grid, options, progress=not args.quiet)
         plot_seconds = time.perf_counter() - started
     front_words = "" if front_seconds is None else f", Pareto front {front_seconds:.1f} s"
+    figure_words = ("no figure" if plot_path is None
+                    else f"figure {plot_seconds:.1f} s ({args.grid}x{args.grid} evaluations)")
     print(f"timings: compile {compile_seconds:.1f} s, optimise {solve_seconds:.2f} s (after compilation)"
-          f"{front_words}, figure {plot_seconds:.1f} s ({args.grid}x{args.grid} evaluations)")
+          f"{front_words}, {figure_words}")
     return 0 if result.feasible else 1
 
 
@@ -129,28 +135,56 @@ def _start(args):
         problem = fwd.load_problem(args.problem)
     except fwd.ProblemError as err:
         raise UsageError(str(err)) from None
-    if args.starts < 1:
-        raise UsageError("--starts must be >= 1")
     if args.grid is None:
         args.grid = default_grid(problem)
     return problem
 
 
+#: Figure formats every matplotlib writes; another suffix is checked against matplotlib's own list
+#: (importing it takes about 0.5 s, which a run with one of these does not pay before its work).
+_COMMON_FORMATS = frozenset({"png", "pdf", "svg", "svgz", "eps", "ps", "jpg", "jpeg", "tif", "tiff"})
+
+
+def _outputs(args, problem) -> tuple[Path, Optional[Path]]:
+    """The result JSON's path and the figure's (None with --no-plot), checked before any work: their
+    directories are created and writable (`script_arguments.check_writable`), and the figure's
+    suffix is a format matplotlib writes. Raises `UsageError` naming the option and the path."""
+    from flexwheel_jax.script_arguments import check_writable
+
+    json_path = Path(args.json) if args.json else OUT / f"{problem.name}.json"
+    plot_path = None if args.no_plot else (Path(args.plot) if args.plot else OUT / f"{problem.name}.png")
+    for option, path in (("--json", json_path), ("--plot", plot_path)):
+        try:
+            if path is not None:
+                check_writable(path)
+        except ValueError as err:
+            raise UsageError(f"{option}: {err}") from None
+    suffix = plot_path.suffix[1:].lower() if plot_path is not None else ""
+    if suffix and suffix not in _COMMON_FORMATS:
+        from matplotlib.backend_bases import FigureCanvasBase
+
+        formats = FigureCanvasBase.get_supported_filetypes()
+        if suffix not in formats:
+            raise UsageError(f"--plot {plot_path}: matplotlib cannot write '.{suffix}' figures; "
+                             f"use one of {', '.join('.' + f for f in sorted(formats))}")
+    return json_path, plot_path
+
+
 def _front_points(args, problem) -> int:
     """Points of the Pareto front to trace: 0 for none. A mission problem traces one with a [pareto]
-    section or --pareto; its size is --points, else the section's, else 16. Raises `UsageError` for
-    a front the problem cannot have (--pareto or --points without a mission, or with [uncertainty])."""
-    if (args.pareto or args.points) and problem.mission is None:
-        raise UsageError("--pareto needs a mission problem ([vehicle] and [[conditions]])")
-    if (args.pareto or args.points) and problem.uncertainty is not None:
-        raise UsageError("--pareto: robust Pareto fronts are not supported; drop [uncertainty] to trace the "
+    section, --pareto or --points; its size is --points, else the section's, else 16. Raises
+    `UsageError` for a front the problem cannot have (--pareto or --points without a mission, or
+    with [uncertainty]); --points itself is checked by `parse_args` (3-256)."""
+    option = "--points" if args.points is not None else "--pareto"
+    wanted = args.pareto or args.points is not None
+    if wanted and problem.mission is None:
+        raise UsageError(f"{option} needs a mission problem ([vehicle] and [[conditions]])")
+    if wanted and problem.uncertainty is not None:
+        raise UsageError(f"{option}: robust Pareto fronts are not supported; drop [uncertainty] to trace the "
                          "nominal front")
-    if problem.mission is None or not (args.pareto or problem.pareto is not None):
+    if problem.mission is None or not (wanted or problem.pareto is not None):
         return 0
-    points = args.points or (problem.pareto[1] if problem.pareto else 16)
-    if not 3 <= points <= 256:
-        raise UsageError("--points must be in [3, 256]")
-    return points
+    return args.points if args.points is not None else (problem.pareto[1] if problem.pareto else 16)
 
 
 def _prefetch(problem, options, figure: bool) -> None:

@@ -349,6 +349,15 @@ def test_pareto_needs_a_mission():
         fwd.pareto_front(single)
 
 
+@pytest.mark.parametrize("points", [0, 2, 257])
+def test_pareto_points_out_of_range_is_an_error_not_the_default(points):
+    # 0 used to fall back to the default 16 points (`points or default`); every value outside
+    # [3, 256] is refused before any solve.
+    mission = fwd.load_problem(ROOT / "optimize" / "problems" / "pressurized_rover_mission.toml")
+    with pytest.raises(fwd.ProblemError, match=rf"\[pareto\] points = {points} must be an integer in \[3, 256\]"):
+        fwd.pareto_front(mission, OPTIONS, points=points)
+
+
 def test_size_wheel_mission_script(tmp_path, fast_file):
     out = tmp_path / "mission.json"
     run = subprocess.run([sys.executable, str(ROOT / "optimize" / "size_wheel.py"), str(fast_file), "--json", str(out),

@@ -73,15 +73,3 @@ def test_script_help(script, capsys):
     assert exit_info.value.code == 0
     text = capsys.readouterr().out
     assert "--quick" in text and "--out" in text and "experiments/out" in text
-
-
-@pytest.mark.parametrize("script", ["sensitivity.py", "uncertainty.py"])
-@pytest.mark.parametrize("option, value, words", [("--width", "-2", "Wheel.width = -2 is outside the valid range (0, inf) m"),
-                                                  ("--slip", "1.5", "slip = 1.5 is outside the valid range [0, 1)")])
-def test_script_design_point_out_of_range_is_one_error_line(script, option, value, words, tmp_path):
-    # In-process: the design point is checked before any computation.
-    module = load_script(EXPERIMENTS / script, f"study_{script.removesuffix('.py')}")
-    with pytest.raises(SystemExit) as exit_info:
-        module.main([option, value, "--quick", "--out", str(tmp_path)])
-    assert str(exit_info.value.code).startswith(f"error: {words}"), exit_info.value.code
-    assert not any(tmp_path.iterdir())

@@ -226,8 +226,8 @@ def pareto_front(problem: Problem, options: Optional[Options] = None, points: Op
                            "statistic='mean', chance={}))")
     (default_objectives, default_points) = problem.pareto or (("total_wheel_mass", "mission_energy"), 16)
     objectives = tuple(objectives or default_objectives)
-    points = int(points or default_points)
-    problem = problem.replace(pareto=(objectives, points))
+    points = default_points if points is None else points
+    problem = problem.replace(pareto=(objectives, points))      # checks both (ProblemError)
     options = options or Options()
     options = options.replace(lanes=max(options.starts, points - 2, options.lanes))
     started = time.perf_counter()
