@@ -317,6 +317,12 @@ def canonicalize(wheel: Wheel, soil: Soil, load, slip=None, model=None):
     return wheel, soil, load, slip, model, ok
 
 
+def as_input(value):
+    """A load or slip given as a Python list or tuple of numbers, as a NumPy array (a list would
+    otherwise be a pytree of separate scalars); anything else unchanged."""
+    return np.asarray(value, dtype=float) if isinstance(value, (list, tuple)) else value
+
+
 def is_concrete(*trees) -> bool:
     """True when no leaf of the given pytrees is a JAX tracer (an eager call)."""
     return all(_is_concrete(leaf) for leaf in jax.tree_util.tree_leaves(trees))

@@ -31,7 +31,7 @@ from . import status as st
 from .contact import arc_support, static_rule
 from .geometry import angle_from_height, edge_from_angle, edge_from_height, hard_ground_load, sin_small
 from .model import Model, as_model, contact_family
-from .params import Soil, Wheel, canonicalize, is_concrete, validate_inputs
+from .params import Soil, Wheel, as_input, canonicalize, is_concrete, validate_inputs
 from .quadrature import DEFAULT_NODES
 from .roots import increasing_root
 from .soil_mechanics import bekker_modulus, safe_power
@@ -218,6 +218,7 @@ def static_sinkage(wheel: Wheel, soil: Soil, load: ArrayLike, *, model: Model | 
         A `StaticState`. Batched inputs (arrays) are mapped element-wise.
     """
     model = as_model(model)
+    load = as_input(load)
     eager = check and is_concrete(wheel, soil, load, model)
     if eager:
         validate_inputs(wheel, soil, load, model=model)

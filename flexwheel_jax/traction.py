@@ -35,7 +35,7 @@ from .contact import ContactRule, computed_once, contact_rule, contact_sums, fla
 from .geometry import edge_from_height
 from .kernel_store import StoredJit
 from .model import Model, as_model, contact_family
-from .params import Soil, Wheel, _common_float_dtype, canonicalize, is_concrete, validate_inputs
+from .params import Soil, Wheel, _common_float_dtype, as_input, canonicalize, is_concrete, validate_inputs
 from .quadrature import DEFAULT_NODES
 from .roots import exact_derivatives, refined_root_values
 from .soil_mechanics import friction_terms, passive_factor, safe_power
@@ -504,7 +504,7 @@ def traction(wheel: Wheel, soil: Soil, load: ArrayLike, slip: ArrayLike, *,
         (the 64-lane one evaluates its points one after the other, `SEQUENTIAL_BATCH`).
     """
     model = as_model(model)
-    args = (wheel, soil, load, slip, model)
+    args = (wheel, soil, as_input(load), as_input(slip), model)
     concrete = is_concrete(*args)
     eager = check and concrete
     if eager:

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 from typing import NamedTuple
 
 import jax
@@ -38,13 +39,13 @@ from jaxtyping import Array, ArrayLike
 
 from . import status as st
 from .model import Model, as_model
-from .params import Soil, Wheel
+from .params import Soil, Wheel, _check_field, _in_range, _is_concrete, _Range
 from .quadrature import DEFAULT_NODES
 from .roots import _tangent_solve, increasing_root
 from .traction import Traction, traction_point
 
 __all__ = ["Vehicle", "Condition", "OperatingPoint", "Gradeability", "VehicleRoot", "SCAN_POINTS", "MAX_SLOPE",
-           "solve_vehicle_root", "scan_grid",
+           "VEHICLE_RANGES", "validate_vehicle", "vehicle_in_range", "solve_vehicle_root", "scan_grid",
            "wheel_load", "required_pull", "operating_point", "gradeability", "energy_per_distance",
            "JOULES_PER_METRE_PER_WH_PER_KM"]
 
@@ -85,6 +86,46 @@ class Condition:
 
     def replace(self, **changes) -> "Condition":
         return dataclasses.replace(self, **changes)
+
+
+#: Valid ranges (low, high, low closed, high closed, unit) of the vehicle's and the condition's
+#: inputs and of the slips that bound or set its roots. A slope beyond +-90 deg leaves no normal
+#: load (W = m g cos(alpha) / N <= 0); a negative slope is downhill, a negative tow a push.
+VEHICLE_RANGES: dict[str, _Range] = {
+    "Vehicle.mass": (0.0, math.inf, False, False, "kg"),
+    "Vehicle.drive_efficiency": (0.0, 1.0, False, True, "-"),
+    "Condition.slope": (-0.5 * math.pi, 0.5 * math.pi, False, False, "rad"),
+    "Condition.tow": (-math.inf, math.inf, False, False, "N"),
+    "slip_max": (0.0, 1.0, False, False, "-"),
+    "slip": (0.0, 1.0, True, False, "-"),
+}
+
+
+def _vehicle_values(vehicle: Vehicle, condition: Condition | None, slip_max, slip) -> dict:
+    values = {"Vehicle.mass": vehicle.mass, "Vehicle.drive_efficiency": vehicle.drive_efficiency}
+    if condition is not None:
+        values.update({"Condition.slope": condition.slope, "Condition.tow": condition.tow})
+    values.update({name: v for name, v in (("slip_max", slip_max), ("slip", slip)) if v is not None})
+    return values
+
+
+def validate_vehicle(vehicle: Vehicle, condition: Condition | None = None, slip_max=None, slip=None) -> None:
+    """Raise `ValueError` naming the field, its value and its valid range (`VEHICLE_RANGES`) for a
+    concrete (non-traced) input of `operating_point` or `gradeability`; `wheel_count` (static)
+    must be an integer >= 1 always. Traced values are flagged per lane by `vehicle_in_range`."""
+    count = vehicle.wheel_count
+    if isinstance(count, bool) or not isinstance(count, numbers.Integral) or count < 1:
+        raise ValueError(f"Vehicle.wheel_count = {count!r} must be an integer >= 1")
+    for name, value in _vehicle_values(vehicle, condition, slip_max, slip).items():
+        if _is_concrete(value):
+            _check_field("", name, value, VEHICLE_RANGES[name])
+
+
+def vehicle_in_range(vehicle: Vehicle, condition: Condition | None = None, slip_max=None, slip=None) -> Array:
+    """Per-lane boolean (traceable): every input of `validate_vehicle` finite and inside its range."""
+    checks = [jnp.isfinite(v) & _in_range(v, VEHICLE_RANGES[name])
+              for name, v in _vehicle_values(vehicle, condition, slip_max, slip).items()]
+    return jnp.all(jnp.stack(jnp.broadcast_arrays(*checks)), axis=0)
 
 
 def wheel_load(vehicle: Vehicle, soil: Soil, slope) -> Array:
@@ -304,6 +345,9 @@ def operating_point(wheel: Wheel, soil: Soil, vehicle: Vehicle, condition: Condi
         nodes: quadrature setting, as in `traction`.
     """
     model = as_model(model)
+    validate_vehicle(vehicle, condition, slip_max=slip_max)
+    inputs_valid = vehicle_in_range(vehicle, condition, slip_max=slip_max)
+    vehicle = _placeholder_efficiency(vehicle)
     dtype = jnp.result_type(vehicle.mass, soil.gravity, condition.slope, float)
     root = VehicleRoot(grade=jnp.asarray(False), slope=jnp.asarray(condition.slope, dtype),
                        tow=jnp.asarray(condition.tow, dtype), slip=jnp.zeros((), dtype),
@@ -311,8 +355,17 @@ def operating_point(wheel: Wheel, soil: Soil, vehicle: Vehicle, condition: Condi
     slip, load, _, pull, flags = solve_vehicle_root(wheel, soil, vehicle, root, model, nodes)
     result = traction_point(wheel, soil, load, slip, model, nodes)
     energy = energy_per_distance(vehicle, wheel, result.torque, slip)
+    flags = flags | result.status | jnp.where(inputs_valid, st.OK, st.INVALID_INPUT)
     return OperatingPoint(slip=slip, traction=result, load=load, required_pull=pull, energy=energy,
-                          status=(flags | result.status).astype(jnp.int32))
+                          status=flags.astype(jnp.int32))
+
+
+def _placeholder_efficiency(vehicle: Vehicle) -> Vehicle:
+    """The vehicle with a drive efficiency outside (0, 1] replaced by 1 (a finite placeholder: the
+    lane is flagged INVALID_INPUT, and its energy and their gradients stay finite)."""
+    efficiency = vehicle.drive_efficiency
+    usable = jnp.isfinite(efficiency) & _in_range(efficiency, VEHICLE_RANGES["Vehicle.drive_efficiency"])
+    return vehicle.replace(drive_efficiency=jnp.where(usable, efficiency, 1.0))
 
 
 def gradeability(wheel: Wheel, soil: Soil, vehicle: Vehicle, model: Model | None = None,
@@ -324,10 +377,13 @@ def gradeability(wheel: Wheel, soil: Soil, vehicle: Vehicle, model: Model | None
         slip: the gradeability slip i_g (-), default 0.4.
     """
     model = as_model(model)
+    validate_vehicle(vehicle, slip=slip)
+    inputs_valid = vehicle_in_range(vehicle, slip=slip)
     dtype = jnp.result_type(vehicle.mass, soil.gravity, slip, float)
     zero = jnp.zeros((), dtype)
     root = VehicleRoot(grade=jnp.asarray(True), slope=zero, tow=zero, slip=jnp.asarray(slip, dtype),
                        upper=jnp.asarray(MAX_SLOPE, dtype))
     slope, load, slip_g, _, flags = solve_vehicle_root(wheel, soil, vehicle, root, model, nodes)
     result = traction_point(wheel, soil, load, slip_g, model, nodes)
-    return Gradeability(slope=slope, traction=result, status=(flags | result.status).astype(jnp.int32))
+    flags = flags | result.status | jnp.where(inputs_valid, st.OK, st.INVALID_INPUT)
+    return Gradeability(slope=slope, traction=result, status=flags.astype(jnp.int32))

@@ -59,6 +59,17 @@ def test_array_inputs_broadcast():
     assert result.status.shape == (2, 3)
 
 
+def test_lists_and_tuples_of_loads_and_slips_are_arrays():
+    # A Python list used to be taken as a pytree of separate scalars (a TypeError in the input check).
+    wheel = fw.REFERENCE_WHEEL
+    as_list = fw.traction(wheel, fw.JLU_M1, (3000.0, 4000), [0.1, 0.3])
+    as_array = fw.traction(wheel, fw.JLU_M1, np.array([3000.0, 4000.0]), np.array([0.1, 0.3]))
+    np.testing.assert_array_equal(as_list.drawbar_pull, as_array.drawbar_pull)
+    assert as_list.drawbar_pull.shape == (2,)
+    np.testing.assert_array_equal(fw.static_sinkage(wheel, fw.JLU_M1, [3000.0, 4000.0]).sinkage,
+                                  fw.static_sinkage(wheel, fw.JLU_M1, np.array([3000.0, 4000.0])).sinkage)
+
+
 def test_results_are_pytrees():
     result = fw.traction(fw.REFERENCE_WHEEL, fw.JLU_M1, 4000.0, 0.2)
     leaves = jax.tree_util.tree_leaves(result)

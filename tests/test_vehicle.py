@@ -137,6 +137,52 @@ def test_flags_say_what_the_model_cannot_do():
         assert sentence in " ".join(st.describe(st.STALLED | st.NO_DRIVE_NEEDED))
 
 
+BAD_VEHICLE_INPUTS = [
+    (dict(vehicle=ROVER.replace(mass=-1.0)), "Vehicle.mass = -1 is outside the valid range (0, inf) kg"),
+    (dict(vehicle=ROVER.replace(wheel_count=0)), "Vehicle.wheel_count = 0 must be an integer >= 1"),
+    (dict(vehicle=ROVER.replace(drive_efficiency=0.0)), "Vehicle.drive_efficiency = 0 is outside the valid range (0, 1] -"),
+    (dict(vehicle=ROVER.replace(drive_efficiency=1.5)), "Vehicle.drive_efficiency = 1.5 is outside the valid range (0, 1] -"),
+    (dict(condition=fv.Condition(slope=2.0)), "Condition.slope = 2 is outside the valid range (-1.5708, 1.5708) rad"),
+    (dict(condition=fv.Condition(tow=math.inf)), "Condition.tow = inf is outside the valid range (-inf, inf) N"),
+    (dict(slip_max=1.0), "slip_max = 1 is outside the valid range (0, 1) -"),
+    (dict(slip=1.0), "slip = 1 is outside the valid range [0, 1) -"),
+]
+
+
+@pytest.mark.parametrize("change, words", BAD_VEHICLE_INPUTS, ids=[w.split(" =")[0] for _, w in BAD_VEHICLE_INPUTS])
+def test_bad_vehicle_input_names_the_field_its_value_and_range(change, words):
+    # Eager calls check before any computation (an efficiency of 0 used to give an infinite energy
+    # with status 0, a wheel count of 0 a ZeroDivisionError).
+    vehicle = change.get("vehicle", ROVER)
+    with pytest.raises(ValueError) as refused:
+        if "slip" in change:
+            fv.gradeability(WHEEL, SOIL, vehicle, slip=change["slip"])
+        else:
+            fv.operating_point(WHEEL, SOIL, vehicle, change.get("condition", fv.Condition(slope=0.2)),
+                               slip_max=change.get("slip_max", 0.95))
+    assert str(refused.value) == words
+
+
+def test_vehicle_inputs_out_of_range_are_flagged_per_lane_under_jit_without_nan():
+    # Lanes: valid; efficiency 0; efficiency 1.5; slope beyond 90 deg; negative mass. Only the
+    # valid lane is free of INVALID_INPUT, and every lane's energy and its derivative with respect
+    # to the efficiency are finite (the invalid efficiency is replaced by a placeholder).
+    mass = jnp.array([1e4, 1e4, 1e4, 1e4, -1.0])
+    efficiency = jnp.array([0.8, 0.0, 1.5, 0.8, 0.8])
+    slope = jnp.array([0.2, 0.2, 0.2, 2.0, 0.2])
+
+    def energy(e, m, a):
+        point = fv.operating_point(WHEEL, SOIL, fv.Vehicle(mass=m, drive_efficiency=e), fv.Condition(slope=a))
+        return point.energy, point.status
+
+    (value, status), slope_e = jax.jit(jax.vmap(jax.value_and_grad(energy, has_aux=True)))(efficiency, mass, slope)
+    flagged = (np.asarray(status) & st.INVALID_INPUT) != 0
+    np.testing.assert_array_equal(flagged, [False, True, True, True, True])
+    assert np.all(np.isfinite(value)) and np.all(np.isfinite(slope_e))
+    # The valid lane: e = N T / (r (1 - i) eta), so d e / d eta = -e / eta.
+    assert float(slope_e[0]) == pytest.approx(-float(value[0]) / 0.8, rel=1e-12)
+
+
 def test_conditions_batch_under_vmap():
     op = compiled("operating", "flexible")
     slopes = jnp.radians(jnp.array([5.0, 12.0, 18.0]))
