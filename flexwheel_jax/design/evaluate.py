@@ -321,10 +321,16 @@ def functions_and_jacobian(z: Float[Array, "3"], data: DesignData, config: Model
 
 
 def placeholders(data: DesignData, config: ModelConfig) -> tuple[Array, Array, dict[str, Array]]:
-    """Zero (F, J, quantities) with the structure `functions_and_jacobian` returns (for loop carries)."""
+    """Zero (F, J, quantities) with the structure `functions_and_jacobian` returns (for loop carries).
+
+    The shapes come from the values alone (`scaled_functions`; J is F's rows by the 3 design
+    variables): tracing the Jacobian here as well would trace the model's forward-mode pass a
+    second time, beside the optimiser loop's own (docs/performance.md, "Tracing the optimiser's
+    kernel")."""
     z = jnp.zeros((3,), data.lower.dtype)
-    shapes = jax.eval_shape(lambda zz: functions_and_jacobian(zz, data, config), z)
-    return jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), shapes)
+    F, q = jax.eval_shape(lambda zz: scaled_functions(zz, data, config), z)
+    zeros = lambda s: jnp.zeros(s.shape, s.dtype)
+    return zeros(F), jnp.zeros(F.shape + z.shape, F.dtype), jax.tree_util.tree_map(zeros, q)
 
 
 def _with_value(z, data, config):
