@@ -171,7 +171,10 @@ def design_quantities(x: Float[Array, "3"], data: DesignData, config: ModelConfi
     diameter, width, lam = x[0], x[1], x[2]
     wheel = data.wheel.replace(diameter=diameter, width=width, lam=lam)
     run = lambda slip: traction_point(wheel, data.soil, data.load, slip, data.model, config.nodes)
-    tr = jax.vmap(run)(data.slips)
+    if data.slips.shape[0] == 1:        # one slip: no batching pass over the model (tracing)
+        tr = jax.tree_util.tree_map(lambda a: a[None], run(data.slips[0]))
+    else:
+        tr = jax.vmap(run)(data.slips)
     valid = jnp.all(tr.status == 0)
     status = jnp.bitwise_or.reduce(tr.status).astype(jnp.int32)
     radius = 0.5 * diameter
