@@ -329,7 +329,9 @@ def one_shot_problem(problem: Problem) -> bool:
     per script, 0.04-0.13 s, against 4.6-5.5 s of compilation; alternating cold
     `size_wheel.py` runs 13.1-13.2 s -> 11.4-12.3 s, warm runs unchanged (docs/performance.md).
     A mission's or a robust problem's kernel runs longer (a Pareto front, the soil samples) and
-    keeps the process's options."""
+    keeps the process's options. The values-only kernel (`_value_kernel`: the figure's grid) of a
+    single-point problem is one-shot as well: one call of 0.01-0.05 s per script (five alternating
+    cold runs 10.9-11.2 s -> 10.1-10.8 s, warm unchanged, docs/performance.md)."""
     return problem.mission is None and problem.uncertainty is None
 
 
@@ -548,16 +550,19 @@ VALUE_CHUNK = 256
 
 
 def _value_kernel(problem: Problem, options: Options) -> tuple[Callable, Any]:
-    """(kernel, data): the values-only kernel of the problem's shape (built once per shape) and
-    the problem's traced data. kernel(z (n, 3), data) -> (F (n, 1 + m), quantities)."""
+    """(kernel, data): the values-only kernel of the problem's shape (built once per shape; one-shot
+    for a single-point problem, `one_shot_problem`) and the problem's traced data.
+    kernel(z (n, 3), data) -> (F (n, 1 + m), quantities)."""
     data, config = prepare(problem, 1.0, options.nodes)
-    if config not in _VALUE_KERNELS:
+    one_shot = one_shot_problem(problem)
+    if (config, one_shot) not in _VALUE_KERNELS:
         def one(z, d):
             F, q = scaled_functions(z, d, config)
             finite = jnp.all(jnp.isfinite(F))
             return jnp.where(jnp.isfinite(F), F, 0.0), dict(q, valid=q["valid"] & finite)
-        _VALUE_KERNELS[config] = stored_kernel(jax.vmap(one, in_axes=(0, None)), "values", config)
-    return _VALUE_KERNELS[config], data
+        _VALUE_KERNELS[config, one_shot] = stored_kernel(jax.vmap(one, in_axes=(0, None)), "values", config,
+                                                         one_shot=one_shot)
+    return _VALUE_KERNELS[config, one_shot], data
 
 
 def prefetch_values(problem: Problem, options: Optional[Options] = None) -> None:
