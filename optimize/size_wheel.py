@@ -88,7 +88,9 @@ def main(argv=None) -> int:
     print()
     result.to_json(json_path)
     if problem.mission is None:
-        spread = fwd.model_spread(problem, result.design)
+        # The problem's own row from the optimum's evaluation: no kernel of its own to compile.
+        evaluated = result.per_slip if result.status in _EVALUATED else None
+        spread = fwd.model_spread(problem, result.design, evaluated=evaluated)
         print("The optimum under every model family (model-form spread; docs/validation.md):")
         print(fwd.spread_table(spread))
         print()
@@ -109,6 +111,11 @@ def main(argv=None) -> int:
     print(f"timings: compile {compile_seconds:.1f} s, optimise {solve_seconds:.2f} s (after compilation)"
           f"{front_words}, {figure_words}")
     return 0 if result.feasible else 1
+
+
+#: Result statuses whose design is valid under the problem's model at every slip: the spread's
+#: first row reads the optimum's own evaluation (`fwd.model_spread(..., evaluated=...)`).
+_EVALUATED = ("optimal", "feasible, not converged")
 
 
 class UsageError(ValueError):
@@ -195,7 +202,7 @@ def _prefetch(problem, options, figure: bool) -> None:
 
     fwd.prefetch_optimizer(problem, options)
     if problem.mission is None:
-        fwd.prefetch_model_spread(problem)
+        fwd.prefetch_model_spread(problem, evaluated=True)
     if figure:                              # queued after the spread's kernels: the figure comes last
         _import_in_background("matplotlib.pyplot")
         if _grid_kernel(problem) == "values":

@@ -428,6 +428,25 @@ def test_a_problem_under_wong_reece_with_lugs(tmp_path):
     assert json.loads(result.to_json())["problem"]["model"]["contact"] == "wong_reece"
 
 
+def test_model_spread_reads_the_problems_own_row_from_the_optimum():
+    """`model_spread(..., evaluated=result.per_slip)`: the problem's own row from the optimum's
+    evaluation (size_wheel.py's path, one kernel fewer) equals the row evaluated again, and the
+    other families are evaluated as before."""
+    problem = fwd.load_problem(MAIN_PROBLEM)
+    result = solved(str(MAIN_PROBLEM))
+    assert set(result.per_slip) >= {"drawbar_pull", "sinkage", "torque", "bulldozing_resistance"}
+    again = fwd.model_spread(problem, result.design)
+    reused = fwd.model_spread(problem, result.design, evaluated=result.per_slip)
+    assert [r["model"] for r in reused] == [r["model"] for r in again]
+    for a, b in zip(again, reused):
+        assert a["valid"] and b["valid"], a["model"]
+        for name in ("drawbar_pull", "sinkage", "torque", "bulldozing_resistance"):
+            assert b[name] == pytest.approx(a[name], rel=1e-10), (a["model"], name)
+    fake = dict(result.per_slip, drawbar_pull=[0.0] * len(problem.slips))
+    assert fwd.model_spread(problem, result.design, evaluated=fake)[0]["drawbar_pull"] == 0.0   # it is read
+    assert fwd.model_spread(problem, result.design, evaluated=fake)[1] == reused[1]             # only the first
+
+
 def test_size_wheel_script_bad_file(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text(BASE.replace("wheel_mass = 30.0", "mass = 30.0"))

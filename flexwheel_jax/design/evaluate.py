@@ -192,6 +192,7 @@ def design_quantities(x: Float[Array, "3"], data: DesignData, config: ModelConfi
         sinkage_per_slip=tr.sinkage,
         torque_per_slip=tr.torque,
         drawbar_pull_per_slip=tr.drawbar_pull,
+        bulldozing_resistance_per_slip=tr.bulldozing_resistance,
         efficiency_per_slip=efficiency,
         valid=valid & (jnp.all(positive) | (data.objective_weights[2] == 0)),
         status=status,

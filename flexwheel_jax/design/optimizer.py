@@ -918,6 +918,7 @@ def _common_fields(problem: Problem, x, q: dict) -> dict:
         per_slip=dict(slip=list(problem.slips), drawbar_pull=np.asarray(q["drawbar_pull_per_slip"]).tolist(),
                       sinkage=np.asarray(q["sinkage_per_slip"]).tolist(),
                       torque=np.asarray(q["torque_per_slip"]).tolist(),
+                      bulldozing_resistance=np.asarray(q["bulldozing_resistance_per_slip"]).tolist(),
                       tractive_efficiency=np.asarray(q["efficiency_per_slip"]).tolist()),
         problem=problem)
 

@@ -84,7 +84,8 @@ class DesignResult:
         converged: the KKT tolerances were met.
         inner_iterations: L-BFGS iterations of the returned start.
         traction_evaluations: evaluations x number of design slips.
-        per_slip: slips with drawbar pull, sinkage and torque at each.
+        per_slip: slips with drawbar pull, sinkage, torque, bulldozing resistance and tractive
+            efficiency at each (SI units).
         starts: per start: start design, end design, objective, feasible, converged.
         path: designs visited by the returned start (k, 3), for plots.
         conflicts: for an infeasible problem, the minimal sets of limits that cannot be met

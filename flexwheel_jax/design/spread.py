@@ -9,6 +9,8 @@ drawbar pull, sinkage and torque, so a designer sees the spread before trusting 
 
 from __future__ import annotations
 
+from typing import Mapping, Sequence
+
 import numpy as np
 
 from ..model import Model
@@ -27,34 +29,53 @@ SPREAD_MODELS: dict[str, Model] = {
 }
 
 
-def model_spread(problem: Problem, design, models: dict[str, Model] | None = None) -> list[dict]:
+def model_spread(problem: Problem, design, models: dict[str, Model] | None = None,
+                 evaluated: Mapping[str, Sequence[float]] | None = None) -> list[dict]:
     """Drawbar pull (N), sinkage (m), torque (N·m) of `design` = (D m, B m, lam) under each model.
 
     Values are means over the problem's design slips (sinkage and torque: the largest, as the
     limits read them); `valid` is False where a model cannot represent some slip (its values
     are then None). The problem's own model comes first, labelled "(problem)"; a family equal
     to it is not evaluated twice.
+
+    Args:
+        problem, design: the problem and the design (D m, B m, lam).
+        models: the families by label (default `SPREAD_MODELS`).
+        evaluated: the problem's own model already evaluated at `design` at every design slip,
+            each point valid: `drawbar_pull`, `sinkage`, `torque` and `bulldozing_resistance` per
+            slip (SI), e.g. the optimum's `DesignResult.per_slip`. Its row then comes from these
+            instead of another evaluation (and another compiled kernel in a fresh process).
     """
     diameter, width, lam = (float(v) for v in design)
     wheel = problem.wheel.replace(diameter=diameter, width=width, lam=lam)
     slips = np.asarray(problem.slips, float)
     out = []
-    for label, model in _rows(problem, models):
-        tr = traction(wheel, problem.soil, problem.load, slips, model=model, check=False)
-        valid = bool(np.all(np.asarray(tr.status) == 0))
-        pick = lambda x, reduce: float(reduce(np.asarray(x))) if valid else None
+    for k, (label, model) in enumerate(_rows(problem, models)):
+        if k == 0 and evaluated is not None:
+            per_slip, valid = {name: np.asarray(evaluated[name], float) for name in _PER_SLIP}, True
+        else:
+            tr = traction(wheel, problem.soil, problem.load, slips, model=model, check=False)
+            per_slip = {name: np.asarray(getattr(tr, name)) for name in _PER_SLIP}
+            valid = bool(np.all(np.asarray(tr.status) == 0))
+        pick = lambda name, reduce: float(reduce(per_slip[name])) if valid else None
         out.append(dict(model=label, choices=model.choices(), valid=valid,
-                        drawbar_pull=pick(tr.drawbar_pull, np.mean), sinkage=pick(tr.sinkage, np.max),
-                        torque=pick(tr.torque, np.max), bulldozing_resistance=pick(tr.bulldozing_resistance, np.mean)))
+                        drawbar_pull=pick("drawbar_pull", np.mean), sinkage=pick("sinkage", np.max),
+                        torque=pick("torque", np.max), bulldozing_resistance=pick("bulldozing_resistance", np.mean)))
     return out
 
 
-def prefetch_model_spread(problem: Problem, models: dict[str, Model] | None = None) -> None:
+#: The per-slip quantities a spread row reads (`Traction` fields, `DesignResult.per_slip` keys).
+_PER_SLIP = ("drawbar_pull", "sinkage", "torque", "bulldozing_resistance")
+
+
+def prefetch_model_spread(problem: Problem, models: dict[str, Model] | None = None,
+                          evaluated: bool = False) -> None:
     """Start loading the compiled kernels `model_spread(problem, ...)` will run, in the background
-    (`prefetch_traction`), so that they load while the optimiser's kernel does. Nothing happens
-    when the kernel store is off."""
+    (`prefetch_traction`), so that they load while the optimiser's kernel does; with `evaluated`,
+    not the problem's own model's (its row will come from `model_spread(..., evaluated=...)`).
+    Nothing happens when the kernel store is off."""
     slips = np.asarray(problem.slips, float)
-    for _, model in _rows(problem, models):
+    for _, model in _rows(problem, models)[1 if evaluated else 0:]:
         prefetch_traction(problem.wheel, problem.soil, problem.load, slips, model=model)
 
 
