@@ -348,12 +348,14 @@ def draw(problem, result, path: Path, grid: int = 41, options=None, progress: bo
 
 
 def _grid_kernel(problem) -> str:
-    """The kernel that evaluates the figure's grid (`fwd.evaluate_designs`): the values-only one,
-    whose load overlaps the optimiser's (41 x 41 designs: 0.015 s against 0.2 s through the
-    optimiser's kernel for the default problem; the default mission's figure 1.0 s against
-    1.5 s, its warm run 11.6-12.0 s against 12.2-12.9 s, its cold one 53 s against 48 s); for a
-    robust problem the optimiser's, whose grid is its samples' work either way."""
-    return "values" if problem.uncertainty is None else "optimizer"
+    """The kernel that evaluates the figure's grid (`fwd.evaluate_designs`). A mission's: the
+    values-only one, whose load overlaps the optimiser's (the default mission's figure 1.0 s
+    against 1.5 s, its warm run 11.6-12.0 s against 12.2-12.9 s, its cold one 53 s against 48 s).
+    A single-point problem's: the optimiser's, already compiled, so a cold run compiles one kernel
+    fewer (three alternating runs: cold 10.27, 10.44, 10.47 -> 9.61, 9.77, 10.48 s; warm 2.39-2.56
+    -> 2.52-2.58 s, the 41 x 41 grid 0.3 s slower). A robust problem's: the optimiser's, whose grid
+    is its samples' work either way."""
+    return "values" if problem.uncertainty is None and problem.mission is not None else "optimizer"
 
 
 def _contour_label(problem, name: str, limit: float, unit: str) -> str:

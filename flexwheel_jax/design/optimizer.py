@@ -329,9 +329,10 @@ def one_shot_problem(problem: Problem) -> bool:
     per script, 0.04-0.13 s, against 4.6-5.5 s of compilation; alternating cold
     `size_wheel.py` runs 13.1-13.2 s -> 11.4-12.3 s, warm runs unchanged (docs/performance.md).
     A mission's or a robust problem's kernel runs longer (a Pareto front, the soil samples) and
-    keeps the process's options. The values-only kernel (`_value_kernel`: the figure's grid) of a
-    single-point problem is one-shot as well: one call of 0.01-0.05 s per script (five alternating
-    cold runs 10.9-11.2 s -> 10.1-10.8 s, warm unchanged, docs/performance.md)."""
+    keeps the process's options. The values-only kernel (`_value_kernel`) of a single-point problem
+    is one-shot as well: a script evaluates a grid with it once, 0.01-0.05 s (size_wheel.py's figure
+    did: five alternating cold runs 10.9-11.2 s -> 10.1-10.8 s, warm unchanged; its figure now uses
+    the optimiser's kernel, docs/performance.md)."""
     return problem.mission is None and problem.uncertainty is None
 
 
