@@ -96,8 +96,7 @@ def output_directory(text: str) -> Path:
     if path.exists() and not path.is_dir():
         raise argparse.ArgumentTypeError(f"{path} is a file, not a directory")
     try:
-        _writable_directory(path)
-        check_writable(path / ".flexwheel-write-check")
+        check_writable(path / ".flexwheel-write-check")      # creates the directory, writes nothing
     except ValueError as err:
         raise argparse.ArgumentTypeError(str(err)) from None
     return path
