@@ -467,13 +467,17 @@ def progress_bar(iterable=None, *, desc: str, unit: str, file=None, **kwargs):
 
 
 class _PlainProgress:
-    """The part of a tqdm bar the library uses, as two plain lines (start, close); no carriage returns."""
+    """The part of a tqdm bar the library uses, as two plain lines (start, close); no carriage returns.
+
+    Standard output is flushed before each line, so that where both streams go to one file or pipe
+    (`2>&1 | tee log`) the lines keep their order among the program's other output (a pipe buffers
+    stdout in blocks: the lines had come after everything printed before them)."""
 
     def __init__(self, iterable=None, *, desc: str, unit: str, file):
         self.iterable, self.desc, self.unit, self.file = iterable, desc, unit.strip(), file
         self.n, self.postfix, self.closed = 0, "", False
         self.total = f" of {len(iterable)}" if hasattr(iterable, "__len__") else ""
-        print(f"{desc}: started", file=file, flush=True)
+        self._line(f"{desc}: started")
 
     def __iter__(self):
         for item in self.iterable:
@@ -491,7 +495,12 @@ class _PlainProgress:
         if not self.closed:
             self.closed = True
             postfix = f" ({self.postfix})" if self.postfix else ""
-            print(f"{self.desc}: done at {self.unit} {self.n}{self.total}{postfix}", file=self.file, flush=True)
+            self._line(f"{self.desc}: done at {self.unit} {self.n}{self.total}{postfix}")
+
+    def _line(self, text: str) -> None:
+        if self.file is not sys.stdout and sys.stdout is not None:
+            sys.stdout.flush()
+        print(text, file=self.file, flush=True)
 
 
 def _statistics(x: np.ndarray, quantiles: Sequence[float]) -> QuantityStatistics:

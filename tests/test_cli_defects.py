@@ -5,12 +5,17 @@
 3. A progress bar on a stream that is not a terminal writes plain lines, never carriage returns.
 4. (Found later) `--json` wrote the model's placeholder numbers at invalid slips, and exited 0 with
    no valid slip: now null, with the status and reasons, and the table's exit status.
+5. (Found later) With stdout and stderr in one pipe (`2>&1 | tee log`), the plain progress lines came
+   out of order (stdout buffered in blocks): stdout is flushed before each line.
 """
 
 from __future__ import annotations
 
 import io
 import json
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import flexwheel_jax as fw
@@ -84,6 +89,20 @@ def test_progress_bar_writes_plain_lines_when_not_a_tty():
     bar.update(1)
     bar.close()
     assert "\r" in terminal.getvalue()
+
+
+def test_progress_lines_keep_their_order_with_stdout_in_one_pipe():
+    program = ("from flexwheel_jax.sensitivity import progress_bar\n"
+               "print('before')\n"
+               "for _ in progress_bar(range(2), desc='work', unit='batch'):\n"
+               "    print('inside')\n"
+               "print('after')\n")
+    environment = {k: v for k, v in os.environ.items() if k != "PYTHONUNBUFFERED"}   # stdout buffered, as by default
+    run = subprocess.run([sys.executable, "-c", program], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                         text=True, timeout=120, env=environment)
+    assert run.returncode == 0, run.stdout
+    assert run.stdout.splitlines() == ["before", "work: started", "inside", "inside", "work: done at batch 2 of 2",
+                                       "after"]
 
 
 def test_optimizer_progress_to_a_non_tty_stderr_has_no_carriage_returns(capsys):

@@ -343,6 +343,21 @@ def test_pareto_outputs(front, tmp_path):
     assert len(lines) == 1 + len(front.points)
 
 
+def test_pareto_table_names_columns_in_full_with_units(front):
+    # The trade-off column's heading was once cut to "dtotal_/dmissio"; now every heading is whole,
+    # a row of units follows, and each point's slope sits in its own column (blank at the extremes).
+    lines = front.table().splitlines()
+    heads, units = lines[1].split(), lines[2].split()
+    assert heads[:6] == ["total_wheel_mass", "mission_energy", "diameter", "width", "lam", "trade-off"]
+    assert units == ["[kg]", "[Wh/km]", "[m]", "[m]", "[-]", "[kg", "per", "Wh/km]"]
+    end = lines[1].index("trade-off") + len("trade-off")
+    rows = lines[3:3 + len(front.points)]
+    for row, point in zip(rows, front.points):
+        slope = row[:end].split()[5:]
+        assert slope == ([] if point["trade_off"] is None else [f"{point['trade_off']:.4g}"])
+    assert lines[-1].startswith("trade-off: d total_wheel_mass / d mission_energy")
+
+
 def test_pareto_needs_a_mission():
     single = fwd.load_problem(ROOT / "optimize" / "problems" / "pressurized_rover.toml")
     with pytest.raises(fwd.ProblemError, match="needs a mission"):

@@ -144,14 +144,23 @@ class ParetoFront:
                                  " ".join(p["active_limits"])])
 
     def table(self) -> str:
+        """The front as a text table: A, B, the design, the trade-off slope dA*/dB, the active limits,
+        a row of units under the names, and a note on the slope (none at the extremes)."""
         a, b = self.objectives
-        lines = [f"Pareto front: {a} ({_unit(a)}) against {b} ({_unit(b)}), {len(self.points)} non-dominated points, "
+        ua, ub = self.units
+        slope_unit = f"{ua} per {ub}"
+        heads = [a, b, "diameter", "width", "lam", "trade-off"]
+        units = [ua, ub, "m", "m", "-", slope_unit]
+        cells = [[f"{p[a]:.6g}", f"{p[b]:.6g}", f"{p['diameter']:.4f}", f"{p['width']:.4f}", f"{p['lam']:.3f}",
+                  "" if p["trade_off"] is None else f"{p['trade_off']:.4g}"] for p in self.points]
+        widths = [max(len(h), len(u) + 2, *(len(c[i]) for c in cells)) for i, (h, u) in enumerate(zip(heads, units))]
+        line = lambda row, last: "  ".join(x.rjust(w) for x, w in zip(row, widths)) + ("  " + last if last else "")
+        lines = [f"Pareto front: {a} ({ua}) against {b} ({ub}), {len(self.points)} non-dominated points, "
                  f"{self.evaluations} design evaluations, {self.wall_time:.1f} s",
-                 f"{a:>18}{b:>18}{'diameter':>10}{'width':>8}{'lam':>7}{'d' + a[:6] + '/d' + b[:6]:>20}  active limits"]
-        for p in self.points:
-            slope = "" if p["trade_off"] is None else f"{p['trade_off']:.4g}"
-            lines.append(f"{p[a]:>18.6g}{p[b]:>18.6g}{p['diameter']:>10.4f}{p['width']:>8.4f}{p['lam']:>7.3f}"
-                         f"{slope:>20}  {', '.join(p['active_limits'])}")
+                 line(heads, "active limits"), line([f"[{u}]" for u in units], "")]
+        lines += [line(c, ", ".join(p["active_limits"])) for c, p in zip(cells, self.points)]
+        lines.append(f"trade-off: d {a} / d {b} along the front, the multiplier of the epsilon row "
+                     f"(none at the extremes)")
         return "\n".join(lines)
 
 
