@@ -56,6 +56,12 @@ def parse_args(argv=None):
     return args
 
 
+#: What the report's error columns are (under the printed tables and in validation.md).
+COLUMNS = ("Errors in per cent; |dDP|/W is |DP_predicted - DP_measured| / load; the sinkage, DP and torque "
+           "columns are the source's metric, mean |predicted - measured| / |measured|; invalid: rows the "
+           "model cannot represent (left out of the errors), of the rows measured.")
+
+
 def write_outputs(out: Path, reports: list) -> None:
     columns: dict[str, list] = {}
     for report in reports:
@@ -63,9 +69,7 @@ def write_outputs(out: Path, reports: list) -> None:
             columns.setdefault(name, []).extend(values)
     fp.write_csv(out / "validation.csv", columns)
     text = ["# Validation against measured single-wheel tests", "",
-            f"Data: `{reports[0].tests.path}` ({len(reports[0].tests)} rows). Errors in per cent; "
-            "|dDP|/W is |DP_predicted - DP_measured| / load; sinkage, DP and torque columns are the "
-            "source's metric, mean |predicted - measured| / |measured|.", ""]
+            f"Data: `{reports[0].tests.path}` ({len(reports[0].tests)} rows). {COLUMNS}", ""]
     for report in reports:
         text += [f"## {report.kind}", "", report.table(markdown=True), ""]
     (out / "validation.md").write_text("\n".join(text))
@@ -138,6 +142,7 @@ def main(argv=None) -> int:
     print(f"{len(tests)} measured rows from {args.data}\n")
     print("Predictions (no parameter fitted to the measurements):")
     print(prediction.table())
+    print(COLUMNS)
     reports = [prediction]
     if not args.quick:
         models = {name: prediction.models[name] for name in CALIBRATED}

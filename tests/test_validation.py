@@ -145,6 +145,9 @@ def test_validation_script_quick(tmp_path):
                          capture_output=True, text=True, timeout=600, cwd=ROOT)
     assert out.returncode == 0, out.stderr
     assert "best prediction: wong_reece + lugs" in out.stdout and "source rigid" in out.stdout
+    # The printed table says what its columns are, as validation.md does.
+    assert out.stdout.count("the sinkage, DP and torque columns are the source's metric") == 1
+    assert "the sinkage, DP and torque columns are the source's metric" in (tmp_path / "validation.md").read_text()
     for name in ("validation.csv", "validation.md", "validation_curves.png", "validation_scatter.png"):
         assert (tmp_path / name).stat().st_size > 0, name
     bad = subprocess.run([sys.executable, str(ROOT / "experiments" / "validation.py"), "--quick", "--data",
