@@ -87,24 +87,28 @@ def main(argv=None) -> int:
     print(result.table())
     print()
     result.to_json(json_path)
-    if problem.mission is None:
-        # The problem's own row from the optimum's evaluation: no kernel of its own to compile.
-        evaluated = result.per_slip if result.status in _EVALUATED else None
-        spread = fwd.model_spread(problem, result.design, evaluated=evaluated)
-        print("The optimum under every model family (model-form spread; docs/validation.md):")
-        print(fwd.spread_table(spread))
-        print()
-        _add_to_json(json_path, model_spread=spread)
-    print(f"wrote {json_path}")
+    # The spread's kernels may still be compiling: it runs in the background while the figure is drawn.
+    spread = _spread_in_background(problem, result) if problem.mission is None else None
     front_seconds = None
     if points:
+        print(f"wrote {json_path}")
         front_seconds = _front(problem, options, points, json_path, plot_path, args.quiet)
 
-    plot_seconds = 0.0
+    plot_seconds, written = 0.0, []
     if plot_path is not None:
         started = time.perf_counter()
-        _figures(problem, result, plot_path, args.grid, options, progress=not args.quiet)
+        written = _figures(problem, result, plot_path, args.grid, options, progress=not args.quiet)
         plot_seconds = time.perf_counter() - started
+    if spread is not None:
+        rows = spread.result()
+        print("The optimum under every model family (model-form spread; docs/validation.md):")
+        print(fwd.spread_table(rows))
+        print()
+        _add_to_json(json_path, model_spread=rows)
+    if not points:
+        print(f"wrote {json_path}")
+    for path in written:
+        print(f"wrote {path}")
     front_words = "" if front_seconds is None else f", Pareto front {front_seconds:.1f} s"
     figure_words = ("no figure" if plot_path is None
                     else f"figure {plot_seconds:.1f} s ({args.grid}x{args.grid} evaluations)")
@@ -209,16 +213,34 @@ def _prefetch(problem, options, figure: bool) -> None:
             fwd.prefetch_values(problem, options)
 
 
-def _figures(problem, result, plot_path: Path, grid: int, options, progress: bool) -> None:
-    """Draw and write the objective map, and for a robust problem the distributions' figure."""
+def _figures(problem, result, plot_path: Path, grid: int, options, progress: bool) -> list[Path]:
+    """Draw and write the objective map, and for a robust problem the distributions' figure;
+    returns the paths written (printed by the caller, after the spread's table)."""
     draw(problem, result, plot_path, grid=grid, options=options, progress=progress)
-    print(f"wrote {plot_path}")
+    written = [plot_path]
     if result.robust_samples is not None:
         from flexwheel_jax.plotting import robust_figure
 
         figure = plot_path.with_name(plot_path.stem + "_robust.png")
         robust_figure(result, figure)
-        print(f"wrote {figure}")
+        written.append(figure)
+    return written
+
+
+def _spread_in_background(problem, result):
+    """`fwd.model_spread` of the optimum started in a thread (a `concurrent.futures.Future` of its
+    rows): in a cold run its kernels are still compiling when the optimum is found, and the figure,
+    drawn meanwhile, needs only the optimiser's kernel. The problem's own row reads the optimum's
+    evaluation (`_EVALUATED`)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    import flexwheel_jax.design as fwd
+
+    evaluated = result.per_slip if result.status in _EVALUATED else None
+    pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="model-spread")
+    future = pool.submit(fwd.model_spread, problem, result.design, evaluated=evaluated)
+    pool.shutdown(wait=False)           # its one thread ends with the task
+    return future
 
 
 def _front(problem, options, points, json_path: Path, plot_path, quiet: bool) -> float:

@@ -409,6 +409,11 @@ def test_size_wheel_script(smoke_process):
     assert spread[0]["model"].startswith("(problem) flexible, equilibrium")
     assert spread[0]["drawbar_pull"] == pytest.approx(data["objective"], rel=1e-9)
     assert "model-form spread" in stdout and "wong_reece" in stdout
+    # The spread runs in the background while the figure is drawn; the printed order stays the
+    # result table, the spread, then the files written.
+    order = [stdout.index(words) for words in ("status: optimal", "model-form spread", "wrote " + str(out / "smoke.json"),
+                                              "wrote " + str(out / "smoke.png"), "timings: compile")]
+    assert order == sorted(order)
 
 
 def test_a_problem_under_wong_reece_with_lugs(tmp_path):
