@@ -335,7 +335,7 @@ def pareto_figure(front, path, reference=None, label: str = "epsilon-constraint 
         ax.plot(reference[1], reference[0], "s", color="black", ms=5, label="hypervolume reference")
     ax.set_xlabel(f"{b} ({unit_b})")
     ax.set_ylabel(f"{a} ({unit_a})")
-    ax.set_title(f"front; labels: trade-off d{a}/d{b} ({unit_a}/{unit_b})", fontsize=9)
+    ax.set_title(f"front; labels: trade-off d {a} / d {b} ({unit_a} per {unit_b})", fontsize=9)
     ax.legend(fontsize=8)
     ax = axes[1]
     for name, color in (("diameter", "tab:red"), ("width", "tab:green"), ("lam", "tab:purple")):
