@@ -11,8 +11,9 @@ empty) disables it. The cache holds compiled XLA executables keyed by the comput
 JAX version and the machine: it never changes results, and deleting the directory is always
 safe (the next run compiles again).
 
-Its subdirectory ``exported/`` holds the lowered kernels of `flexwheel_jax.kernel_store`, so a
-warm run skips tracing and lowering as well as compilation.
+Its subdirectory ``exported/`` holds the lowered kernels of `flexwheel_jax.kernel_store` and the
+executables this machine compiled from them, so a warm run skips tracing, lowering and the
+cache lookup as well as compilation.
 
 `use_fast_compile_options()` (called by `optimize/size_wheel.py`, `flexwheel predict` and the
 test suite, never on import) asks XLA for cheaper compilation: its older loop emitters and LLVM

@@ -13,6 +13,17 @@ jaxlib and optax versions, the x64 and dtype-promotion settings, and a hash of t
 files. Any change to the library therefore writes new entries; old ones are never read
 again, and deleting the directory is always safe.
 
+Beside each entry, the store keeps the kernel's compiled executable (`jax.experimental.
+serialize_executable`) once this process has compiled it itself: a later process on the same
+machine, with the same XLA flags and compiler options, loads it directly, skipping the entry's
+deserialization, the lowering of its call and the compilation cache's lookup (the optimiser's
+kernel: 0.73 s of lowering and 0.83 s of cache retrieval before, about 0.5-0.7 s now;
+docs/performance.md, "Warm runs"). Its key adds the compiler options, ``XLA_FLAGS``, the devices
+and the host's CPU (model and instruction-set flags: XLA compiles for the host's CPU). An
+executable read from the compilation cache is not written (XLA's CPU executables loaded from a
+serialization serialize without their kernels), and one that cannot be read or loaded is
+ignored: the kernel is then loaded from its entry as before.
+
 `StoredJit.prefetch(*args)` loads (or exports and compiles) the entry for the arguments' shapes
 in a background thread, while the caller goes on: XLA releases the GIL while it deserializes
 or compiles, so a process that knows its next kernels loads them on both cores (a warm
@@ -219,8 +230,15 @@ class StoredJit:
         """(out_tree, compiled call) of one signature: the entry read from disk, or exported (traced
         and lowered) and written; then compiled. `turn`: a prefetch's ticket (`_Turns`): its read
         or export waits for the earlier prefetches' (a direct call's does not wait)."""
+        path = path or self._path(in_tree, avals)
+        options = self._compiler_options()
+        executable = _executable_path(path, options)
+        loaded = _read_executable(executable)
+        if loaded is not None:                  # no GIL-bound step left: later prefetches need not wait
+            if turn is not None:
+                _TURNS.skip(turn)
+            return loaded
         with _TURNS.turn(turn):
-            path = path or self._path(in_tree, avals)
             specs = [jax.ShapeDtypeStruct(a.shape, a.dtype, weak_type=bool(getattr(a, "weak_type", False)))
                      for a in avals]
             entry = _read(path)
@@ -233,7 +251,11 @@ class StoredJit:
             lowered = jax.jit(exported.call).lower(*specs)
         # Compiled here (the compilation cache's executable, when it has it), not at the first call,
         # so that a prefetch does the whole load in its thread. XLA releases the GIL meanwhile.
-        return out_tree, lowered.compile(self._compiler_options())
+        hits = _cache_hits()
+        compiled = lowered.compile(options)
+        if _cache_hits() == hits:               # compiled, not read from the compilation cache
+            _write_executable(executable, out_tree, compiled)
+        return out_tree, compiled
 
 
 class _Turns:
@@ -370,4 +392,82 @@ def _write(path: Path, out_tree, exported) -> None:
             file.write(payload)
         os.replace(temporary, path)
     except (OSError, ImportError) as error:      # ImportError: jax.export's serializer needs `flatbuffers`
+        warnings.warn(f"exported-kernel store: cannot write {path} ({error})", stacklevel=3)
+
+
+_HITS = threading.local()
+_LISTENING = threading.Lock()
+_LISTENER: list = []
+
+
+def _cache_hits() -> int:
+    """This thread's count of compilation-cache hits (JAX's monitoring event, counted from the
+    first call on; compiling in this thread between two counts is a hit when they differ)."""
+    with _LISTENING:
+        if not _LISTENER:
+            def count(event: str, **_):
+                if event == "/jax/compilation_cache/cache_hits":
+                    _HITS.count = getattr(_HITS, "count", 0) + 1
+            jax.monitoring.register_event_listener(count)
+            _LISTENER.append(count)
+    return getattr(_HITS, "count", 0)
+
+
+@functools.cache
+def _host() -> str:
+    """The host's CPU as XLA sees it: architecture, model name and instruction-set flags (Linux's
+    /proc/cpuinfo; elsewhere the platform's processor string)."""
+    import platform
+
+    parts = [platform.machine(), platform.processor()]
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            key = line.split(":", 1)[0].strip()
+            if key in ("model name", "flags", "Features", "CPU part") and line not in parts:
+                parts.append(line)
+    except OSError:
+        pass
+    return "\n".join(parts)
+
+
+def _executable_path(entry: Path, options: dict | None) -> Path:
+    """Where the compiled executable of `entry` lives for this process's compile settings."""
+    devices = jax.devices()
+    parts = [entry.name, repr(sorted((options or {}).items())), os.environ.get("XLA_FLAGS", ""),
+             f"{len(devices)}:{devices[0].device_kind}", _host()]
+    key = hashlib.sha256("\n".join(parts).encode()).hexdigest()[:16]
+    return entry.with_name(f"{entry.stem}-{key}.executable")
+
+
+def _read_executable(path: Path):
+    """(out_tree, compiled kernel) from a stored executable, or None when it is missing or cannot
+    be loaded (partial, foreign or stale)."""
+    try:
+        payload = pickle.loads(path.read_bytes())
+        from jax.experimental.serialize_executable import deserialize_and_load
+
+        compiled = deserialize_and_load(payload["executable"], payload["in_tree"], payload["compiled_out_tree"],
+                                        execution_devices=jax.devices()[:1])
+        return payload["out_tree"], compiled
+    except Exception:
+        return None
+
+
+def _write_executable(path: Path, out_tree, compiled) -> None:
+    """Write a compiled kernel's executable atomically; nothing (and no warning) when this backend
+    cannot serialize it."""
+    try:
+        from jax.experimental.serialize_executable import serialize
+
+        executable, in_tree, compiled_out_tree = serialize(compiled)
+        payload = pickle.dumps(dict(out_tree=out_tree, executable=executable, in_tree=in_tree,
+                                    compiled_out_tree=compiled_out_tree))
+    except Exception:
+        return
+    try:
+        handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=".tmp-")
+        with os.fdopen(handle, "wb") as file:
+            file.write(payload)
+        os.replace(temporary, path)
+    except OSError as error:
         warnings.warn(f"exported-kernel store: cannot write {path} ({error})", stacklevel=3)

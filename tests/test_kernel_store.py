@@ -35,7 +35,7 @@ def test_a_new_process_loads_the_kernel_without_tracing(store):
     traced = []
     first = kernel_store.StoredJit(_counting(traced), "pair")
     out = first(Pair(jnp.asarray(3.0)), x)
-    assert traced and len(list(store.iterdir())) == 1
+    assert traced and len(list(store.glob("*.exported"))) == 1
     reference = jax.jit(_counting([]))(Pair(jnp.asarray(3.0)), x)
     np.testing.assert_array_equal(out["value"], reference["value"])
     # A new StoredJit of the same name stands for the next process: it reads the entry, never traces.
@@ -47,6 +47,64 @@ def test_a_new_process_loads_the_kernel_without_tracing(store):
     assert float(out2["total"]) == pytest.approx(2.5)
 
 
+def test_a_new_process_loads_the_compiled_executable_without_the_entry(store, monkeypatch):
+    """A kernel this process compiled is written as an executable beside its entry; the next process
+    (a new StoredJit) loads it directly: no trace, no read of the entry, the same numbers."""
+    x = jnp.linspace(0.0, 1.0, 7)
+    monkeypatch.setattr(kernel_store, "_cache_hits", lambda: 0)       # compiled here, whatever XLA's cache holds
+    out = kernel_store.StoredJit(_counting([]), "pair")(Pair(jnp.asarray(3.0)), x)
+    (executable,) = store.glob("*.executable")
+    assert executable.name.startswith(next(store.glob("*.exported")).stem)
+    monkeypatch.setattr(kernel_store, "_read", lambda path: pytest.fail("the entry was read"))
+    traced = []
+    again = kernel_store.StoredJit(_counting(traced), "pair")(Pair(jnp.asarray(3.0)), x)
+    assert traced == []
+    np.testing.assert_array_equal(again["value"], out["value"])
+    assert float(again["total"]) == pytest.approx(3.5)
+
+
+def test_an_executable_that_cannot_be_loaded_falls_back_to_the_entry(store, monkeypatch):
+    monkeypatch.setattr(kernel_store, "_cache_hits", lambda: 0)
+    kernel_store.StoredJit(_counting([]), "pair")(Pair(jnp.asarray(3.0)), jnp.ones(4))
+    (executable,) = store.glob("*.executable")
+    executable.write_bytes(b"not an executable")
+    traced = []
+    out = kernel_store.StoredJit(_counting(traced), "pair")(Pair(jnp.asarray(2.0)), jnp.ones(4))
+    assert traced == []                                   # loaded from the entry, not traced
+    np.testing.assert_allclose(out["value"], 2.0)
+
+
+def test_a_kernel_read_from_the_compilation_cache_writes_no_executable(store, monkeypatch):
+    """XLA's CPU executables loaded from a serialization serialize without their kernels: a kernel
+    whose compilation was a cache hit (the hit count moved) is not written."""
+    hits = iter(range(100))
+    monkeypatch.setattr(kernel_store, "_cache_hits", lambda: next(hits))
+    out = kernel_store.StoredJit(_counting([]), "pair")(Pair(jnp.asarray(3.0)), jnp.ones(2))
+    np.testing.assert_allclose(out["value"], 3.0)
+    assert len(list(store.glob("*.exported"))) == 1 and list(store.glob("*.executable")) == []
+
+
+def test_cache_hits_count_this_threads_events_only():
+    before = kernel_store._cache_hits()
+    jax.monitoring.record_event("/jax/compilation_cache/cache_hits")
+    jax.monitoring.record_event("/jax/compilation_cache/compile_requests_use_cache")   # not a hit
+    assert kernel_store._cache_hits() == before + 1
+    other = threading.Thread(target=jax.monitoring.record_event, args=("/jax/compilation_cache/cache_hits",))
+    other.start()
+    other.join()
+    assert kernel_store._cache_hits() == before + 1
+
+
+def test_the_executables_key_follows_the_compile_settings(tmp_path, monkeypatch):
+    entry = tmp_path / "pair-0123.exported"
+    at = lambda options: kernel_store._executable_path(entry, options)
+    assert at({"xla_backend_optimization_level": 0}) != at({"xla_backend_optimization_level": 1})
+    assert at(None) == at({}) and at(None).name.startswith("pair-0123-") and at(None).suffix == ".executable"
+    before = at(None)
+    monkeypatch.setenv("XLA_FLAGS", "--xla_backend_optimization_level=2")
+    assert at(None) != before
+
+
 def test_shapes_static_fields_and_static_keys_make_their_own_entries(store):
     fn = _counting([])
     stored = kernel_store.StoredJit(fn, "pair")
@@ -54,7 +112,7 @@ def test_shapes_static_fields_and_static_keys_make_their_own_entries(store):
     stored(Pair(jnp.asarray(3.0)), jnp.ones(6))                   # another shape
     cubed = stored(Pair(jnp.asarray(3.0), power=3), jnp.full(5, 2.0))   # another static field
     kernel_store.StoredJit(fn, "pair", static_key=7)(Pair(jnp.asarray(3.0)), jnp.ones(5))
-    assert len(list(store.iterdir())) == 4
+    assert len(list(store.glob("*.exported"))) == 4
     np.testing.assert_allclose(cubed["value"], 24.0)
 
 
@@ -77,7 +135,9 @@ def test_under_a_trace_it_is_the_plain_jit_and_differentiates(store, monkeypatch
 def test_an_unreadable_entry_is_exported_again(store):
     stored = kernel_store.StoredJit(_counting([]), "pair")
     stored(Pair(jnp.asarray(3.0)), jnp.ones(3))
-    (entry,) = store.iterdir()
+    (entry,) = store.glob("*.exported")
+    for executable in store.glob("*.executable"):       # as on a machine that has not compiled it
+        executable.unlink()
     entry.write_bytes(b"not an exported kernel")
     traced = []
     out = kernel_store.StoredJit(_counting(traced), "pair")(Pair(jnp.asarray(3.0)), jnp.ones(3))
@@ -161,7 +221,7 @@ def test_a_prefetch_exports_a_missing_entry_off_the_main_thread(store):
     out = stored(Pair(jnp.asarray(2.0)), 3.0 * jnp.ones(3))
     np.testing.assert_allclose(out["value"], 18.0)
     assert len(threads) == 1 and threads[0].startswith("kernel-store")
-    assert len(list(store.iterdir())) == 1
+    assert len(list(store.glob("*.exported"))) == 1
 
 
 def test_a_failed_prefetch_raises_at_the_call(store):
