@@ -180,6 +180,13 @@ class StoredJit:
             entry = entry.result()
         self._calls[signature] = entry
         out_tree, call = entry
+        if isinstance(call, _StoredExecutable) and not call.checked:
+            try:                                # its first call, waited for: a broken file fails here
+                return jax.tree_util.tree_unflatten(out_tree, call.first(*leaves))
+            except jax.errors.JaxRuntimeError:
+                call.discard()
+                entry = self._calls[signature] = self._load_or_export(*signature, executables=False)
+                out_tree, call = entry
         return jax.tree_util.tree_unflatten(out_tree, call(*leaves))
 
     def prefetch(self, *args) -> None:
@@ -226,14 +233,16 @@ class StoredJit:
     def _path(self, in_tree, avals) -> Path:
         return _DIRECTORY / f"{self.name}-{self._key(in_tree, avals)}.exported"
 
-    def _load_or_export(self, in_tree, avals, path: Path | None = None, turn: int | None = None) -> tuple:
-        """(out_tree, compiled call) of one signature: the entry read from disk, or exported (traced
-        and lowered) and written; then compiled. `turn`: a prefetch's ticket (`_Turns`): its read
-        or export waits for the earlier prefetches' (a direct call's does not wait)."""
+    def _load_or_export(self, in_tree, avals, path: Path | None = None, turn: int | None = None,
+                        executables: bool = True) -> tuple:
+        """(out_tree, compiled call) of one signature: the stored executable, or the entry read from
+        disk, or exported (traced and lowered) and written; then compiled. `turn`: a prefetch's ticket
+        (`_Turns`): its read or export waits for the earlier prefetches' (a direct call's does not
+        wait). `executables`: False to neither read nor write the executable (one failed to run)."""
         path = path or self._path(in_tree, avals)
         options = self._compiler_options()
         executable = _executable_path(path, options)
-        loaded = _read_executable(executable)
+        loaded = _read_executable(executable) if executables else None
         if loaded is not None:                  # no GIL-bound step left: later prefetches need not wait
             if turn is not None:
                 _TURNS.skip(turn)
@@ -253,7 +262,7 @@ class StoredJit:
         # so that a prefetch does the whole load in its thread. XLA releases the GIL meanwhile.
         hits = _cache_hits()
         compiled = lowered.compile(options)
-        if _cache_hits() == hits:               # compiled, not read from the compilation cache
+        if executables and _cache_hits() == hits:       # compiled, not read from the compilation cache
             _write_executable(executable, out_tree, compiled)
         return out_tree, compiled
 
@@ -439,16 +448,38 @@ def _executable_path(entry: Path, options: dict | None) -> Path:
     return entry.with_name(f"{entry.stem}-{key}.executable")
 
 
+class _StoredExecutable:
+    """A compiled kernel loaded from a stored executable (`_read_executable`). `StoredJit` waits for
+    its first call's results (`first`): should the file be broken (an executable XLA loaded and
+    serialized again has no code, and its calls fail when they run, not when it loads), that call
+    raises, the file is deleted (`discard`) and the kernel is loaded from its entry instead."""
+
+    def __init__(self, compiled, path: Path):
+        self.compiled, self.path, self.checked = compiled, path, False
+
+    def __call__(self, *leaves):
+        return self.compiled(*leaves)
+
+    def first(self, *leaves):
+        out = jax.block_until_ready(self.compiled(*leaves))
+        self.checked = True
+        return out
+
+    def discard(self) -> None:
+        with contextlib.suppress(OSError):
+            self.path.unlink()
+
+
 def _read_executable(path: Path):
-    """(out_tree, compiled kernel) from a stored executable, or None when it is missing or cannot
-    be loaded (partial, foreign or stale)."""
+    """(out_tree, `_StoredExecutable`) from a stored executable, or None when it is missing or
+    cannot be loaded (partial, foreign or stale)."""
     try:
         payload = pickle.loads(path.read_bytes())
         from jax.experimental.serialize_executable import deserialize_and_load
 
         compiled = deserialize_and_load(payload["executable"], payload["in_tree"], payload["compiled_out_tree"],
                                         execution_devices=jax.devices()[:1])
-        return payload["out_tree"], compiled
+        return payload["out_tree"], _StoredExecutable(compiled, path)
     except Exception:
         return None
 

@@ -47,25 +47,37 @@ def test_a_new_process_loads_the_kernel_without_tracing(store):
     assert float(out2["total"]) == pytest.approx(2.5)
 
 
+def _fresh(calls: list):
+    """`_counting` with a constant new to this run in its output (`total` = sum(x) + salt): an XLA
+    program that neither the run's compilation cache nor an earlier run's holds, so compiling it
+    is never a cache hit. Returns (fn, salt)."""
+    salt = float(np.random.default_rng().integers(1, 10**9)) / 10**9
+
+    def fn(pair, x):
+        calls.append(1)
+        return {"value": pair.scale * x ** pair.power, "total": jnp.sum(x) + salt}
+    return fn, salt
+
+
 def test_a_new_process_loads_the_compiled_executable_without_the_entry(store, monkeypatch):
     """A kernel this process compiled is written as an executable beside its entry; the next process
     (a new StoredJit) loads it directly: no trace, no read of the entry, the same numbers."""
     x = jnp.linspace(0.0, 1.0, 7)
-    monkeypatch.setattr(kernel_store, "_cache_hits", lambda: 0)       # compiled here, whatever XLA's cache holds
-    out = kernel_store.StoredJit(_counting([]), "pair")(Pair(jnp.asarray(3.0)), x)
+    fn, salt = _fresh([])
+    out = kernel_store.StoredJit(fn, "pair")(Pair(jnp.asarray(3.0)), x)
     (executable,) = store.glob("*.executable")
     assert executable.name.startswith(next(store.glob("*.exported")).stem)
     monkeypatch.setattr(kernel_store, "_read", lambda path: pytest.fail("the entry was read"))
     traced = []
-    again = kernel_store.StoredJit(_counting(traced), "pair")(Pair(jnp.asarray(3.0)), x)
+    again = kernel_store.StoredJit(_fresh(traced)[0], "pair")(Pair(jnp.asarray(3.0)), x)
     assert traced == []
     np.testing.assert_array_equal(again["value"], out["value"])
-    assert float(again["total"]) == pytest.approx(3.5)
+    assert float(again["total"]) == pytest.approx(3.5 + salt, rel=1e-15)
 
 
-def test_an_executable_that_cannot_be_loaded_falls_back_to_the_entry(store, monkeypatch):
-    monkeypatch.setattr(kernel_store, "_cache_hits", lambda: 0)
-    kernel_store.StoredJit(_counting([]), "pair")(Pair(jnp.asarray(3.0)), jnp.ones(4))
+def test_an_executable_that_cannot_be_loaded_falls_back_to_the_entry(store):
+    fn, _ = _fresh([])
+    kernel_store.StoredJit(fn, "pair")(Pair(jnp.asarray(3.0)), jnp.ones(4))
     (executable,) = store.glob("*.executable")
     executable.write_bytes(b"not an executable")
     traced = []
@@ -74,13 +86,45 @@ def test_an_executable_that_cannot_be_loaded_falls_back_to_the_entry(store, monk
     np.testing.assert_allclose(out["value"], 2.0)
 
 
-def test_a_kernel_read_from_the_compilation_cache_writes_no_executable(store, monkeypatch):
+def test_an_executable_that_fails_to_run_is_deleted_and_the_entry_used(store, monkeypatch):
+    """A stored executable that loads but whose code is missing fails when it runs ("NOT_FOUND:
+    Function ... not found", an executable serialized after XLA had loaded it): the first call's
+    failure deletes the file, and the kernel comes from its entry, with the right numbers."""
+    from jax.experimental import serialize_executable
+
+    fn, _ = _fresh([])
+    kernel_store.StoredJit(fn, "pair")(Pair(jnp.asarray(3.0)), jnp.ones(4))
+    (executable,) = store.glob("*.executable")
+
+    def broken(*args, **kwargs):
+        def run(*leaves):
+            raise jax.errors.JaxRuntimeError("NOT_FOUND: Function iota.137_kernel not found (type id: 1)")
+        return run
+
+    monkeypatch.setattr(serialize_executable, "deserialize_and_load", broken)
+    traced = []
+    stored = kernel_store.StoredJit(_counting(traced), "pair")
+    out = stored(Pair(jnp.asarray(2.0)), jnp.ones(4))
+    np.testing.assert_allclose(out["value"], 2.0)
+    assert traced == [] and not executable.exists()          # the entry's kernel; the file is gone
+    np.testing.assert_allclose(stored(Pair(jnp.asarray(5.0)), jnp.ones(4))["value"], 5.0)
+
+
+def test_a_kernel_read_from_the_compilation_cache_writes_no_executable(store):
     """XLA's CPU executables loaded from a serialization serialize without their kernels: a kernel
-    whose compilation was a cache hit (the hit count moved) is not written."""
-    hits = iter(range(100))
-    monkeypatch.setattr(kernel_store, "_cache_hits", lambda: next(hits))
-    out = kernel_store.StoredJit(_counting([]), "pair")(Pair(jnp.asarray(3.0)), jnp.ones(2))
+    whose compilation was a compilation-cache hit is not written. The first process compiles (and
+    the run's cache keeps the compiled kernel); without its executable, the next one's compilation
+    is a cache hit, and nothing is written."""
+    if not jax.config.jax_compilation_cache_dir:
+        pytest.skip("the compilation cache is off (FLEXWHEEL_CACHE_DIR=off): no compilation is a hit")
+    fn, _ = _fresh([])
+    kernel_store.StoredJit(fn, "pair")(Pair(jnp.asarray(3.0)), jnp.ones(2))
+    (executable,) = store.glob("*.executable")
+    executable.unlink()
+    hits = kernel_store._cache_hits()
+    out = kernel_store.StoredJit(fn, "pair")(Pair(jnp.asarray(3.0)), jnp.ones(2))
     np.testing.assert_allclose(out["value"], 3.0)
+    assert kernel_store._cache_hits() == hits + 1
     assert len(list(store.glob("*.exported"))) == 1 and list(store.glob("*.executable")) == []
 
 
