@@ -64,7 +64,7 @@ from typing import Callable, Hashable
 import jax
 import jaxlib
 
-__all__ = ["StoredJit", "enable", "disable", "directory"]
+__all__ = ["StoredJit", "enable", "disable", "directory", "flush"]
 
 _DIRECTORY: Path | None = None
 _SOURCE_HASH: str | None = None
@@ -263,7 +263,7 @@ class StoredJit:
         hits = _cache_hits()
         compiled = lowered.compile(options)
         if executables and _cache_hits() == hits:       # compiled, not read from the compilation cache
-            _write_executable(executable, out_tree, compiled)
+            _writer().submit(_write_executable, executable, out_tree, compiled)     # off the caller's path
         return out_tree, compiled
 
 
@@ -468,6 +468,26 @@ class _StoredExecutable:
     def discard(self) -> None:
         with contextlib.suppress(OSError):
             self.path.unlink()
+
+
+_WRITER: ThreadPoolExecutor | None = None
+
+
+def _writer() -> ThreadPoolExecutor:
+    """The thread that serializes and writes executables (0.2 s for the optimiser's kernel, which a
+    cold run would otherwise wait for before its first call); the interpreter's exit, and
+    `cache.exit_process`, wait for its writes."""
+    global _WRITER
+    if _WRITER is None:
+        _WRITER = ThreadPoolExecutor(max_workers=1, thread_name_prefix="kernel-store-writer")
+    return _WRITER
+
+
+def flush() -> None:
+    """Wait until every executable this process has compiled is written to the store (they are
+    written in a background thread; the process's exit waits for them as well)."""
+    if _WRITER is not None:
+        _WRITER.submit(lambda: None).result()
 
 
 def _read_executable(path: Path):

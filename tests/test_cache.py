@@ -41,6 +41,9 @@ def test_the_cli_fills_the_cache_and_reads_it(tmp_path):
     assert first.returncode == 0, first.stderr
     entries = sorted(p.name for p in (tmp_path / "xla").iterdir())
     assert entries, "the first run stored no compiled kernel"
+    # The kernel it compiled is stored as an executable too (written in a background thread, which
+    # the process's exit waits for); the second run loads it.
+    assert list((tmp_path / "xla" / cache.EXPORTED_SUBDIRECTORY).glob("traction-*.executable"))
     second = subprocess.run(command, capture_output=True, text=True, env=env, cwd=ROOT, timeout=300)
     assert second.returncode == 0 and second.stdout == first.stdout
     off = subprocess.run(command, capture_output=True, text=True, cwd=ROOT, timeout=300,

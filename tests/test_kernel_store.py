@@ -65,6 +65,7 @@ def test_a_new_process_loads_the_compiled_executable_without_the_entry(store, mo
     x = jnp.linspace(0.0, 1.0, 7)
     fn, salt = _fresh([])
     out = kernel_store.StoredJit(fn, "pair")(Pair(jnp.asarray(3.0)), x)
+    kernel_store.flush()
     (executable,) = store.glob("*.executable")
     assert executable.name.startswith(next(store.glob("*.exported")).stem)
     monkeypatch.setattr(kernel_store, "_read", lambda path: pytest.fail("the entry was read"))
@@ -78,6 +79,7 @@ def test_a_new_process_loads_the_compiled_executable_without_the_entry(store, mo
 def test_an_executable_that_cannot_be_loaded_falls_back_to_the_entry(store):
     fn, _ = _fresh([])
     kernel_store.StoredJit(fn, "pair")(Pair(jnp.asarray(3.0)), jnp.ones(4))
+    kernel_store.flush()
     (executable,) = store.glob("*.executable")
     executable.write_bytes(b"not an executable")
     traced = []
@@ -94,6 +96,7 @@ def test_an_executable_that_fails_to_run_is_deleted_and_the_entry_used(store, mo
 
     fn, _ = _fresh([])
     kernel_store.StoredJit(fn, "pair")(Pair(jnp.asarray(3.0)), jnp.ones(4))
+    kernel_store.flush()
     (executable,) = store.glob("*.executable")
 
     def broken(*args, **kwargs):
@@ -119,11 +122,13 @@ def test_a_kernel_read_from_the_compilation_cache_writes_no_executable(store):
         pytest.skip("the compilation cache is off (FLEXWHEEL_CACHE_DIR=off): no compilation is a hit")
     fn, _ = _fresh([])
     kernel_store.StoredJit(fn, "pair")(Pair(jnp.asarray(3.0)), jnp.ones(2))
+    kernel_store.flush()
     (executable,) = store.glob("*.executable")
     executable.unlink()
     hits = kernel_store._cache_hits()
     out = kernel_store.StoredJit(fn, "pair")(Pair(jnp.asarray(3.0)), jnp.ones(2))
     np.testing.assert_allclose(out["value"], 3.0)
+    kernel_store.flush()
     assert kernel_store._cache_hits() == hits + 1
     assert len(list(store.glob("*.exported"))) == 1 and list(store.glob("*.executable")) == []
 
