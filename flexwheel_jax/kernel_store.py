@@ -257,7 +257,7 @@ class StoredJit:
                 entry = (box["out_tree"], exported)
                 _write(path, box["out_tree"], exported)
             out_tree, exported = entry
-            lowered = jax.jit(exported.call).lower(*specs)
+            lowered = jax.jit(_named_call(exported)).lower(*specs)
         # Compiled here (the compilation cache's executable, when it has it), not at the first call,
         # so that a prefetch does the whole load in its thread. XLA releases the GIL meanwhile.
         hits = _cache_hits()
@@ -265,6 +265,16 @@ class StoredJit:
         if executables and _cache_hits() == hits:       # compiled, not read from the compilation cache
             _writer().submit(_write_executable, executable, out_tree, compiled)     # off the caller's path
         return out_tree, compiled
+
+
+def _named_call(exported) -> Callable:
+    """`exported.call` under a name of its own, the compiled program's (its module's) name: the name
+    is part of JAX's compilation-cache key, so a cache filled before the store kept executables
+    (when the program was "jit_call") compiles each kernel once more, in a process that can then
+    write its executable (`_write_executable`; a cache hit cannot). The program is otherwise the same."""
+    def stored_kernel(*args):
+        return exported.call(*args)
+    return stored_kernel
 
 
 class _Turns:
