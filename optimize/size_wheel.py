@@ -9,8 +9,9 @@ and the timings (compilation separately), and writes the result as JSON and a fi
 objective over the diameter-width plane at the optimum's lambda, with the limit contours,
 the infeasible region, the optimum and the optimiser's path. Outputs default to
 optimize/out/<problem>.json and .png. Exit status: 0 for a feasible result, 1 when the
-problem is infeasible or has no valid design, 2 for a bad problem file, 141 when the reader
-closed the output early (``| head``).
+problem is infeasible or has no valid design (or a Pareto front was asked for and none could be
+traced: the reason is printed), 2 for a bad problem file, 141 when the reader closed the output
+early (``| head``).
 
 A mission problem ([vehicle] and [[conditions]], e.g. optimize/problems/pressurized_rover_mission.toml)
 prints the operating point of every condition. With a [pareto] section, or --pareto, it also
@@ -92,7 +93,7 @@ def main(argv=None) -> int:
     front_seconds = None
     if points:
         print(f"wrote {json_path}")
-        front_seconds = _front(problem, options, points, json_path, plot_path, args.quiet)
+        front_seconds = _front(problem, options, points, json_path, plot_path, args.quiet, result.feasible)
 
     plot_seconds, written = 0.0, []
     if plot_path is not None:
@@ -114,7 +115,7 @@ def main(argv=None) -> int:
                     else f"figure {plot_seconds:.1f} s ({args.grid}x{args.grid} evaluations)")
     print(f"timings: compile {compile_seconds:.1f} s, optimise {solve_seconds:.2f} s (after compilation)"
           f"{front_words}, {figure_words}")
-    return 0 if result.feasible else 1
+    return 0 if result.feasible and (front_seconds is not None or not points) else 1
 
 
 #: Result statuses whose design is valid under the problem's model at every slip: the spread's
@@ -243,13 +244,21 @@ def _spread_in_background(problem, result):
     return future
 
 
-def _front(problem, options, points, json_path: Path, plot_path, quiet: bool) -> float:
-    """Trace, print and write the Pareto front; returns its wall time (s)."""
+def _front(problem, options, points, json_path: Path, plot_path, quiet: bool, feasible: bool) -> float | None:
+    """Trace, print and write the Pareto front; returns its wall time (s), or None (with the reason
+    printed) when there is none: an infeasible problem, or a front that cannot be traced."""
     import flexwheel_jax.design as fwd
 
+    if not feasible:
+        print("no Pareto front: no design meets the limits (above), so no point of a front can\n")
+        return None
     objectives = problem.pareto[0] if problem.pareto else ("total_wheel_mass", "mission_energy")
     started = time.perf_counter()
-    front = fwd.pareto_front(problem, options, points=points, objectives=objectives, progress=not quiet)
+    try:
+        front = fwd.pareto_front(problem, options, points=points, objectives=objectives, progress=not quiet)
+    except fwd.ProblemError as err:
+        print(f"no Pareto front: {err}\n")
+        return None
     seconds = time.perf_counter() - started
     print(front.table())
     stem = json_path.with_name(json_path.stem + "_pareto")

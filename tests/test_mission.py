@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -253,6 +254,26 @@ def test_infeasible_mission_names_the_conflicting_limits(problem):
     named = {n for c in result.conflicts for n in c["limits"]}
     assert "gradeability" in named
     assert "cannot be met together" in result.message and "gradeability >= 44 deg" in result.message
+
+
+def test_size_wheel_on_an_infeasible_mission_with_a_front_reports_it_without_a_traceback(
+        tmp_path, fast_file, capsys):
+    """A mission whose limits cannot be met, with a front asked for: the infeasibility report, a line
+    saying why there is no front, exit status 1 (the front's ProblemError was a traceback)."""
+    from helpers import load_script
+
+    infeasible = tmp_path / "infeasible.toml"
+    text, swaps = re.subn(r"^wheel_mass = [0-9.]+", "wheel_mass = 5.0", fast_file.read_text(), flags=re.M)
+    assert swaps == 1
+    infeasible.write_text(text)
+    size_wheel = load_script(ROOT / "optimize" / "size_wheel.py", "size_wheel_script")
+    status = size_wheel.main([str(infeasible), "--points", "3", "--no-plot", "--quiet", "--json", str(tmp_path / "r.json")])
+    out = capsys.readouterr()
+    assert status == 1
+    assert "status: infeasible" in out.out and "no Pareto front: no design meets the limits" in out.out
+    assert "Traceback" not in out.err
+    assert json.loads((tmp_path / "r.json").read_text())["status"] == "infeasible"
+    assert not (tmp_path / "r_pareto.json").exists()
 
 
 def test_stalled_condition_is_an_unmet_slip_limit_not_a_crash(problem):
