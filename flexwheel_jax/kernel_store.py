@@ -377,13 +377,16 @@ def _enable_x64(value: bool):
 
 
 def _loader() -> ThreadPoolExecutor:
-    """The background threads of `StoredJit.prefetch`: three, so that one traces (the prefetches
-    trace one at a time, `_Turns`) while two compile (XLA releases the GIL while it compiles or
-    loads; the machines this targets have two or more cores). A cold `size_wheel.py`, alternating:
-    19.9 and 20.2 s with three, 21.9 and 21.6 s with two (docs/performance.md)."""
+    """The background threads of `StoredJit.prefetch`: four, so that one traces (the prefetches
+    trace one at a time, `_Turns`) while the others compile (XLA releases the GIL while it compiles
+    or loads; the machines this targets have two or more cores), and a cold `size_wheel.py`'s last
+    spread kernel traces while the optimiser's kernel still compiles instead of waiting for a free
+    thread. A cold `size_wheel.py`, alternating: 19.9 and 20.2 s with three, 21.9 and 21.6 s with
+    two; later (spread beside the figure), six pairs: median 10.43 s with three, 9.69 s with four
+    (docs/performance.md)."""
     global _LOADER
     if _LOADER is None:
-        _LOADER = ThreadPoolExecutor(max_workers=3, thread_name_prefix="kernel-store")
+        _LOADER = ThreadPoolExecutor(max_workers=4, thread_name_prefix="kernel-store")
         # At exit, drop the prefetches not yet started (a process that stops early, or is
         # interrupted, waits only for the ones running). Registered after the executor's own
         # hook, so it runs before that hook joins the threads.
