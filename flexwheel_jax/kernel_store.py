@@ -405,14 +405,19 @@ def _read(path: Path):
         return None
 
 
+def _atomic_write(path: Path, payload: bytes) -> None:
+    """Write `payload` to `path` through a temporary file in its directory and a rename, so that a
+    reader never sees a partial file (concurrent processes may write the same key). Raises OSError."""
+    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=".tmp-")
+    with os.fdopen(handle, "wb") as file:
+        file.write(payload)
+    os.replace(temporary, path)
+
+
 def _write(path: Path, out_tree, exported) -> None:
-    """Write an entry atomically (concurrent processes may write the same key)."""
+    """Write an entry atomically (`_atomic_write`)."""
     try:
-        payload = pickle.dumps(dict(out_tree=out_tree, exported=bytes(exported.serialize())))
-        handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=".tmp-")
-        with os.fdopen(handle, "wb") as file:
-            file.write(payload)
-        os.replace(temporary, path)
+        _atomic_write(path, pickle.dumps(dict(out_tree=out_tree, exported=bytes(exported.serialize()))))
     except (OSError, ImportError) as error:      # ImportError: jax.export's serializer needs `flatbuffers`
         warnings.warn(f"exported-kernel store: cannot write {path} ({error})", stacklevel=3)
 
@@ -518,8 +523,8 @@ def _read_executable(path: Path):
 
 
 def _write_executable(path: Path, out_tree, compiled) -> None:
-    """Write a compiled kernel's executable atomically; nothing (and no warning) when this backend
-    cannot serialize it."""
+    """Write a compiled kernel's executable atomically (`_atomic_write`); nothing (and no warning)
+    when this backend cannot serialize it."""
     try:
         from jax.experimental.serialize_executable import serialize
 
@@ -529,9 +534,6 @@ def _write_executable(path: Path, out_tree, compiled) -> None:
     except Exception:
         return
     try:
-        handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=".tmp-")
-        with os.fdopen(handle, "wb") as file:
-            file.write(payload)
-        os.replace(temporary, path)
+        _atomic_write(path, payload)
     except OSError as error:
         warnings.warn(f"exported-kernel store: cannot write {path} ({error})", stacklevel=3)

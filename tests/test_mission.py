@@ -24,7 +24,7 @@ import pytest
 import flexwheel_jax as fw
 import flexwheel_jax.design as fwd
 from flexwheel_jax.design.optimizer import VALUE_CHUNK
-from helpers import fast_mission_text
+from helpers import fast_mission_text, load_script
 
 ROOT = Path(__file__).resolve().parents[1]
 MISSION = ROOT / "optimize" / "problems" / "pressurized_rover_mission.toml"
@@ -260,8 +260,6 @@ def test_size_wheel_on_an_infeasible_mission_with_a_front_reports_it_without_a_t
         tmp_path, fast_file, capsys):
     """A mission whose limits cannot be met, with a front asked for: the infeasibility report, a line
     saying why there is no front, exit status 1 (the front's ProblemError was a traceback)."""
-    from helpers import load_script
-
     infeasible = tmp_path / "infeasible.toml"
     text, swaps = re.subn(r"^wheel_mass = [0-9.]+", "wheel_mass = 5.0", fast_file.read_text(), flags=re.M)
     assert swaps == 1
