@@ -9,6 +9,8 @@ kernels from the run's compilation cache.
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import math
 import re
@@ -49,8 +51,17 @@ def optimum(problem):
 
 
 @pytest.fixture(scope="module")
-def front(problem):
-    return fwd.pareto_front(problem, OPTIONS, points=6)
+def front_run(problem):
+    """The 6-point front and its progress output (plain lines: stderr is not a terminal here)."""
+    log = io.StringIO()
+    with contextlib.redirect_stderr(log):
+        front = fwd.pareto_front(problem, OPTIONS, points=6, progress=True)
+    return front, log.getvalue()
+
+
+@pytest.fixture(scope="module")
+def front(front_run):
+    return front_run[0]
 
 
 def _write(tmp_path, text: str) -> Path:
@@ -373,8 +384,41 @@ def test_pareto_table_names_columns_in_full_with_units(front):
     rows = lines[3:3 + len(front.points)]
     for row, point in zip(rows, front.points):
         slope = row[:end].split()[5:]
-        assert slope == ([] if point["trade_off"] is None else [f"{point['trade_off']:.4g}"])
+        if point["trade_off"] is None:
+            assert slope == []
+        else:
+            assert float(slope[0]) == pytest.approx(point["trade_off"], rel=1e-3)
     assert lines[-1].startswith("trade-off: d total_wheel_mass / d mission_energy")
+
+
+def test_pareto_table_columns_line_up_their_decimal_points(front):
+    # The objectives were printed with 6 significant digits each ("180", "174.93", "170.086"), so
+    # their decimal points wandered; now a column has one count of decimals (6 significant digits at
+    # its largest value, 4 for the trade-off), and the numbers are the front's.
+    rows = [row.split()[:5] for row in front.table().splitlines()[3:3 + len(front.points)]]
+    for column, name in enumerate(("total_wheel_mass", "mission_energy", "diameter", "width", "lam")):
+        cells = [row[column] for row in rows]
+        decimals = {len(c.split(".")[1]) if "." in c else 0 for c in cells}
+        assert len(decimals) == 1, (name, cells)
+        digits = decimals.pop()
+        for cell, point in zip(cells, front.points):
+            assert float(cell) == pytest.approx(point[name], abs=0.51 * 10.0 ** -digits)
+    mass = [row[0] for row in rows]
+    assert max(len(c.split(".")[0].lstrip("-")) + len(c.split(".")[1]) for c in mass) == 6
+    slopes = [row.split()[5] for row, p in zip(front.table().splitlines()[3:], front.points) if p["trade_off"] is not None]
+    assert len({len(c.split(".")[1]) for c in slopes}) == 1, slopes
+
+
+def test_pareto_progress_names_each_solve(front_run):
+    # A front's three solves each printed "sizing" and its epsilon lanes counted "converged starts 14"
+    # with 8 starts: the lanes are the front's points. Each solve now says what it is.
+    lines = front_run[1].splitlines()
+    for label in ("front end: least total_wheel_mass", "front end: least mission_energy", "front: 4 interior points"):
+        assert f"{label}: started" in lines, lines
+    interior = [line for line in lines if line.startswith("front: 4 interior points: done")]
+    assert len(interior) == 1 and "converged points 4 of 4" in interior[0], lines
+    assert "best feasible" not in interior[0] and "starts" not in interior[0]
+    assert not any(line.startswith("sizing") for line in lines)
 
 
 def test_pareto_needs_a_mission():

@@ -632,6 +632,11 @@ def optimize(problem: Problem, options: Optional[Options] = None,
         be met together and the least-violating design. Never raises for an infeasible or
         unrepresentable problem.
     """
+    return _optimize_problem(problem, options, progress, "sizing")
+
+
+def _optimize_problem(problem: Problem, options: Optional[Options], progress, label: str) -> DesignResult:
+    """`optimize`, its progress bar labelled `label` (a Pareto front's extremes say which one they are)."""
     options = options or Options()
     if options.starts < 1:
         raise ValueError(f"Options.starts = {options.starts} must be >= 1")
@@ -646,7 +651,7 @@ def optimize(problem: Problem, options: Optional[Options] = None,
                                   active_tolerance=max(options.active_tolerance, 1e-3))
     started = time.perf_counter()
     runner = _Runner(problem, options)
-    bar = _Progress(progress)
+    bar = _Progress(progress, label=label)
     try:
         result = _optimize(problem, options, runner, bar, started)
     finally:
@@ -848,23 +853,30 @@ def _met_by_a_witness(subset, witnesses, rows, tolerance) -> bool:
 
 
 class _Progress:
-    """tqdm bar on `file` (progress=True; plain lines when `file` is not a terminal), a user callback, or nothing."""
+    """tqdm bar on `file` (progress=True; plain lines when `file` is not a terminal), a user callback, or nothing.
 
-    def __init__(self, progress, file=None):
+    `label`: the bar's name. `points`: the lanes are that many separate problems (a Pareto front's
+    epsilon points), not starts of one: the bar then counts converged points out of them and shows
+    no best objective (the lanes' objectives are not comparable)."""
+
+    def __init__(self, progress, file=None, label: str = "sizing", points: Optional[int] = None):
         self.callback = progress if callable(progress) else None
-        self.bar = None
+        self.bar, self.points = None, points
         if progress is True:
             from ..sensitivity import progress_bar
-            self.bar = progress_bar(desc="sizing", unit=" iteration", file=file, leave=False)
+            self.bar = progress_bar(desc=label, unit=" iteration", file=file, leave=False)
 
     def update(self, info: dict) -> None:
         if self.callback is not None:
             self.callback(info)
         if self.bar is not None:
-            best = "-" if not math.isfinite(info["objective"]) else f"{info['objective']:.6g}"
             violation = "-" if not math.isfinite(info["violation"]) else f"{info['violation']:.1e}"
-            self.bar.set_postfix_str(f"{info['phase']}: best feasible {best}, smallest violation {violation}, "
-                                     f"converged starts {info['converged']}")
+            if self.points is None:
+                best = "-" if not math.isfinite(info["objective"]) else f"{info['objective']:.6g}"
+                words = f"best feasible {best}, smallest violation {violation}, converged starts {info['converged']}"
+            else:
+                words = f"smallest violation {violation}, converged points {info['converged']} of {self.points}"
+            self.bar.set_postfix_str(f"{info['phase']}: {words}")
             self.bar.update(1)
 
     def close(self) -> None:

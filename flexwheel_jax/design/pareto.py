@@ -27,6 +27,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import json
+import math
 import time
 from pathlib import Path
 from typing import Callable, Optional, Union
@@ -34,7 +35,7 @@ from typing import Callable, Optional, Union
 import numpy as np
 
 from .mission import OBJECTIVE_SENSE
-from .optimizer import Options, _optimize, _Progress, _Runner, optimize, scaled_design
+from .optimizer import Options, _optimize, _optimize_problem, _Progress, _Runner, scaled_design
 from .problem import Problem, ProblemError, display_unit
 from .report import DesignResult, _plain
 
@@ -151,8 +152,10 @@ class ParetoFront:
         slope_unit = f"{ua} per {ub}"
         heads = [a, b, "diameter", "width", "lam", "trade-off"]
         units = [ua, ub, "m", "m", "-", slope_unit]
-        cells = [[f"{p[a]:.6g}", f"{p[b]:.6g}", f"{p['diameter']:.4f}", f"{p['width']:.4f}", f"{p['lam']:.3f}",
-                  "" if p["trade_off"] is None else f"{p['trade_off']:.4g}"] for p in self.points]
+        columns = [_aligned([p[a] for p in self.points], 6), _aligned([p[b] for p in self.points], 6),
+                   [f"{p['diameter']:.4f}" for p in self.points], [f"{p['width']:.4f}" for p in self.points],
+                   [f"{p['lam']:.3f}" for p in self.points], _aligned([p["trade_off"] for p in self.points], 4)]
+        cells = [list(row) for row in zip(*columns)] if self.points else []
         widths = [max(len(h), len(u) + 2, *(len(c[i]) for c in cells)) for i, (h, u) in enumerate(zip(heads, units))]
         line = lambda row, last: "  ".join(x.rjust(w) for x, w in zip(row, widths)) + ("  " + last if last else "")
         lines = [f"Pareto front: {a} ({ua}) against {b} ({ub}), {len(self.points)} non-dominated points, "
@@ -162,6 +165,14 @@ class ParetoFront:
         lines.append(f"trade-off: d {a} / d {b} along the front, the multiplier of the epsilon row "
                      f"(none at the extremes)")
         return "\n".join(lines)
+
+
+def _aligned(values, digits: int) -> list[str]:
+    """The numbers of one table column with one count of decimals: `digits` significant digits at the
+    column's largest magnitude, so that the decimal points line up (None: an empty cell)."""
+    finite = [abs(v) for v in values if v is not None and math.isfinite(v) and v != 0]
+    decimals = max(0, digits - 1 - math.floor(math.log10(max(finite)))) if finite else digits - 1
+    return ["" if v is None else f"{v:.{decimals}f}" for v in values]
 
 
 def _point(result: DesignResult, objectives, epsilon, epsilon_limit, factor) -> dict:
@@ -243,7 +254,8 @@ def pareto_front(problem: Problem, options: Optional[Options] = None, points: Op
     a, b = objectives
     extremes, evaluations = {}, 0
     for name in (a, b):
-        result = optimize(problem.replace(objective=name), options, progress=progress)
+        label = f"front end: {'most' if OBJECTIVE_SENSE[name] > 0 else 'least'} {name}"
+        result = _optimize_problem(problem.replace(objective=name), options, progress, label)
         evaluations += result.evaluations
         if not result.feasible:
             raise ProblemError(f"{problem.source or problem.name}: no feasible design for the front's extreme "
@@ -259,7 +271,7 @@ def pareto_front(problem: Problem, options: Optional[Options] = None, points: Op
         limit_name: problem.limits.get(limit_name, float(epsilons[0] * factor))}))
     fractions = np.linspace(0.0, 1.0, points)[1:-1, None]
     starts = (1 - fractions) * scaled_design(problem, at_b.design) + fractions * scaled_design(problem, at_a.design)
-    bar = _Progress(progress)
+    bar = _Progress(progress, label=f"front: {points - 2} interior points", points=points - 2)
     try:
         lanes, count = _lanes_solve(eps_problem, options, epsilons, starts, limit_name, factor, user_limit, bar)
         evaluations += count
