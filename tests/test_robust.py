@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -21,6 +22,7 @@ from helpers import assert_statistic_gradients, cached_runs, problem_file_error
 
 import flexwheel_jax as fw
 import flexwheel_jax.design as fwd
+from flexwheel_jax.design import report
 from flexwheel_jax.design import statistics as rs
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -166,6 +168,23 @@ def test_result_report_and_json():
     for words in ("q0.1(drawbar_pull) *", "chance[sinkage]", "P(sinkage > 0.045 m) <= 0.05", "nominal design",
                   "verified on 4096 fresh samples", "of q0.1(drawbar_pull)"):
         assert words in table, words
+
+
+def test_verification_intervals_print_their_bounds_like_their_estimates():
+    # "1417.7 [1416.3, 1419]": each number had 5 significant digits of its own, so a bound could lose
+    # its decimals. Now the three share one count of decimals (5 significant digits at the largest).
+    result = solved()
+    number = r"-?\d+(?:\.\d+)?"
+    cells = [cell for row in report.robust_rows(result.robust, result.problem) for cell in row[2:]
+             if re.fullmatch(rf"{number} \[{number}, {number}\]", cell)]
+    assert len(cells) >= 8, cells
+    for cell in cells:
+        numbers = re.findall(number, cell)
+        assert len(numbers) == 3, cell
+        assert len({len(n.split(".")[1]) if "." in n else 0 for n in numbers}) == 1, cell
+    stat = result.robust["robust"]["objective"]["statistic"]
+    e, lo, hi = (float(x) for x in re.findall(number, report._cell(stat)))
+    assert (e, lo, hi) == pytest.approx((stat["estimate"], stat["lower"], stat["upper"]), rel=1e-4)
 
 
 def test_infeasible_chance_limit_report():

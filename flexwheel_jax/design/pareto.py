@@ -27,7 +27,6 @@ from __future__ import annotations
 import csv
 import dataclasses
 import json
-import math
 import time
 from pathlib import Path
 from typing import Callable, Optional, Union
@@ -37,7 +36,7 @@ import numpy as np
 from .mission import OBJECTIVE_SENSE
 from .optimizer import Options, _optimize, _optimize_problem, _Progress, _Runner, scaled_design
 from .problem import Problem, ProblemError, display_unit
-from .report import DesignResult, _plain
+from .report import DesignResult, _aligned, _plain
 
 __all__ = ["ParetoFront", "pareto_front", "hypervolume_2d", "non_dominated"]
 
@@ -165,14 +164,6 @@ class ParetoFront:
         lines.append(f"trade-off: d {a} / d {b} along the front, the multiplier of the epsilon row "
                      f"(none at the extremes)")
         return "\n".join(lines)
-
-
-def _aligned(values, digits: int) -> list[str]:
-    """The numbers of one table column with one count of decimals: `digits` significant digits at the
-    column's largest magnitude, so that the decimal points line up (None: an empty cell)."""
-    finite = [abs(v) for v in values if v is not None and math.isfinite(v) and v != 0]
-    decimals = max(0, digits - 1 - math.floor(math.log10(max(finite)))) if finite else digits - 1
-    return ["" if v is None else f"{v:.{decimals}f}" for v in values]
 
 
 def _point(result: DesignResult, objectives, epsilon, epsilon_limit, factor) -> dict:

@@ -457,12 +457,22 @@ def robust_fields(problem: Problem, q: dict) -> dict:
                                     invalid_fraction=float(q["sample_invalid_fraction"]), chance=chance))
 
 
+def _aligned(values, digits: int) -> list[str]:
+    """Numbers printed with one count of decimals: `digits` significant digits at the largest
+    magnitude among them, so that a table column's decimal points line up and an interval's
+    bounds read like its estimate (None: an empty string)."""
+    finite = [abs(v) for v in values if v is not None and math.isfinite(v) and v != 0]
+    decimals = max(0, digits - 1 - math.floor(math.log10(max(finite)))) if finite else digits - 1
+    return ["" if v is None else f"{v:.{decimals}f}" for v in values]
+
+
 def _cell(interval: Optional[dict], digits: int = 5, factor: float = 1.0) -> str:
-    """"estimate [lower, upper]" of an interval (SI), times `factor` (to display units)."""
+    """"estimate [lower, upper]" of an interval (SI), times `factor` (to display units), the three
+    with one count of decimals (was "1417.7 [1416.3, 1419]")."""
     if interval is None:
         return ""
-    e, lo, hi = (interval[k] * factor for k in ("estimate", "lower", "upper"))
-    return f"{e:.{digits}g} [{lo:.{digits}g}, {hi:.{digits}g}]"
+    e, lo, hi = _aligned([interval[k] * factor for k in ("estimate", "lower", "upper")], digits)
+    return f"{e} [{lo}, {hi}]"
 
 
 def _probability_cell(check: Optional[dict]) -> str:
