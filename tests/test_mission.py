@@ -409,6 +409,17 @@ def test_pareto_table_columns_line_up_their_decimal_points(front):
     assert len({len(c.split(".")[1]) for c in slopes}) == 1, slopes
 
 
+def test_pareto_progress_callback_is_told_which_solve(problem):
+    seen = []
+    front = fwd.pareto_front(problem, OPTIONS, points=3, progress=seen.append)
+    assert len(front.points) >= 2
+    solves = [info["solve"] for info in seen]
+    assert solves[0] == "front end: least total_wheel_mass" and solves[-1] == "front: 1 interior point"
+    assert set(solves) == {"front end: least total_wheel_mass", "front end: least mission_energy",
+                           "front: 1 interior point"}
+    assert {"phase", "iteration", "objective", "violation", "converged"} <= set(seen[0])
+
+
 def test_pareto_progress_names_each_solve(front_run):
     # A front's three solves each printed "sizing" and its epsilon lanes counted "converged starts 14"
     # with 8 starts: the lanes are the front's points. Each solve now says what it is.

@@ -623,8 +623,10 @@ def optimize(problem: Problem, options: Optional[Options] = None,
         problem: the `Problem` (see `load_problem`).
         options: `Options` (starts, tolerances); defaults when None.
         progress: True for a tqdm bar on stderr (two plain lines when stderr is not a terminal),
-            or a callable receiving a dict per iteration (phase, iteration, best objective,
-            largest violation, converged starts).
+            or a callable receiving a dict per iteration: ``phase``, ``iteration``, ``objective``
+            (the best feasible lane's, display units), ``violation`` (the smallest limit excess
+            among the lanes), ``converged`` (lanes converged) and ``solve`` (which solve: "sizing",
+            or in `pareto_front` the extreme or the interior points).
 
     Returns:
         A `DesignResult`: the best feasible design of all starts with its KKT residuals,
@@ -861,14 +863,14 @@ class _Progress:
 
     def __init__(self, progress, file=None, label: str = "sizing", points: Optional[int] = None):
         self.callback = progress if callable(progress) else None
-        self.bar, self.points = None, points
+        self.bar, self.points, self.label = None, points, label
         if progress is True:
             from ..sensitivity import progress_bar
             self.bar = progress_bar(desc=label, unit=" iteration", file=file, leave=False)
 
     def update(self, info: dict) -> None:
         if self.callback is not None:
-            self.callback(info)
+            self.callback(dict(info, solve=self.label))
         if self.bar is not None:
             violation = "-" if not math.isfinite(info["violation"]) else f"{info['violation']:.1e}"
             if self.points is None:

@@ -223,7 +223,9 @@ def pareto_front(problem: Problem, options: Optional[Options] = None, points: Op
         options: `Options` of the extreme solves (starts, tolerances); the epsilon lanes use the same tolerances.
         points: number of front points, extremes included (>= 3).
         objectives: (A, B), two different names of `MISSION_OBJECTIVES`.
-        progress: as in `optimize` (a bar per solve, or a callback).
+        progress: as in `optimize`: a bar per solve, labelled "front end: least <A>" (or "most"),
+            the same for B, and "front: <n> interior points"; or a callback, whose dicts carry
+            that label as ``solve``.
 
     Returns:
         A `ParetoFront`. Raises `ProblemError` when the problem is not a mission or when an
@@ -262,7 +264,8 @@ def pareto_front(problem: Problem, options: Optional[Options] = None, points: Op
         limit_name: problem.limits.get(limit_name, float(epsilons[0] * factor))}))
     fractions = np.linspace(0.0, 1.0, points)[1:-1, None]
     starts = (1 - fractions) * scaled_design(problem, at_b.design) + fractions * scaled_design(problem, at_a.design)
-    bar = _Progress(progress, label=f"front: {points - 2} interior points", points=points - 2)
+    interior = points - 2
+    bar = _Progress(progress, label=f"front: {interior} interior point{'' if interior == 1 else 's'}", points=interior)
     try:
         lanes, count = _lanes_solve(eps_problem, options, epsilons, starts, limit_name, factor, user_limit, bar)
         evaluations += count
