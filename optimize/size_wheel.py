@@ -382,11 +382,13 @@ def _grid_kernel(problem) -> str:
     """The kernel that evaluates the figure's grid (`fwd.evaluate_designs`). A mission's: the
     values-only one, whose load overlaps the optimiser's (the default mission's figure 1.0 s
     against 1.5 s, its warm run 11.6-12.0 s against 12.2-12.9 s, its cold one 53 s against 48 s).
-    A single-point problem's: the optimiser's, already compiled, so a cold run compiles one kernel
-    fewer (three alternating runs: cold 10.27, 10.44, 10.47 -> 9.61, 9.77, 10.48 s; warm 2.39-2.56
-    -> 2.52-2.58 s, the 41 x 41 grid 0.3 s slower). A robust problem's: the optimiser's, whose grid
-    is its samples' work either way."""
-    return "values" if problem.uncertainty is None and problem.mission is not None else "optimizer"
+    A robust problem's too, a design or a few per call (`value_chunk`): it compiles while the
+    robust optimum is sought, and a value costs half a value and Jacobian (the robust main job's
+    21 x 21 grid 9.0-10.3 s -> 4.8-4.9 s; its warm runs 23.7 and 27.0 s -> 19.2 and 19.7 s, its
+    cold one 42.0 -> 38.8 s). A single-point problem's: the optimiser's, already compiled, so a cold run compiles
+    one kernel fewer (three alternating runs: cold 10.27, 10.44, 10.47 -> 9.61, 9.77, 10.48 s;
+    warm 2.39-2.56 -> 2.52-2.58 s, the 41 x 41 grid 0.3 s slower)."""
+    return "values" if problem.mission is not None or problem.uncertainty is not None else "optimizer"
 
 
 def _contour_label(problem, name: str, limit: float, unit: str) -> str:

@@ -187,6 +187,51 @@ def test_verification_intervals_print_their_bounds_like_their_estimates():
     assert (e, lo, hi) == pytest.approx((stat["estimate"], stat["lower"], stat["upper"]), rel=1e-4)
 
 
+def test_value_chunk_bounds_a_robust_calls_model_evaluations():
+    # At 256 designs per call, a robust mission's values kernel (512 samples) asked XLA for 31 GB
+    # (RESOURCE_EXHAUSTED). A robust problem's call now holds at most VALUE_CHUNK model evaluations
+    # (designs x (samples + 1), at least one design), a power of two of designs.
+    from flexwheel_jax.design.optimizer import VALUE_CHUNK, value_chunk
+
+    assert value_chunk(problem().replace(uncertainty=None, statistic="mean", chance={})) == VALUE_CHUNK
+    for samples in (2, 7, 64, 127, 255, 256, 512, 2048, 20000):
+        p = problem().replace(uncertainty=dataclasses.replace(problem().uncertainty, samples=samples))
+        chunk = value_chunk(p)
+        assert chunk >= 1 and chunk & (chunk - 1) == 0, (samples, chunk)
+        assert chunk * (samples + 1) <= VALUE_CHUNK or chunk == 1, (samples, chunk)
+        assert 2 * chunk * (samples + 1) > VALUE_CHUNK, (samples, chunk)      # the largest such power
+
+
+def test_values_kernel_matches_the_optimiser_kernel_on_a_robust_grid(monkeypatch):
+    """The size_wheel figure's path for a robust problem (evaluate_designs(kernel="values"), a few
+    designs per call, the shape `prefetch_values` loads) gives the optimiser kernel's numbers."""
+    from flexwheel_jax import kernel_store
+    from flexwheel_jax.design.optimizer import value_chunk
+
+    p = problem()
+    rng = np.random.default_rng(5)
+    designs = rng.uniform(p.lower, p.upper, (5, 3))
+    prefetched, called = [], []
+    prefetch, call = kernel_store.StoredJit.prefetch, kernel_store.StoredJit.__call__
+    monkeypatch.setattr(kernel_store.StoredJit, "prefetch", lambda self, *args: (
+        prefetched.append((self.name, kernel_store._stored_call(args)[1])), prefetch(self, *args))[1])
+    monkeypatch.setattr(kernel_store.StoredJit, "__call__", lambda self, *args: (
+        called.append((self.name, kernel_store._stored_call(args)[1])), call(self, *args))[1])
+    fwd.prefetch_values(p, OPTIONS)
+    through_values = fwd.evaluate_designs(p, designs, OPTIONS, kernel="values")
+    assert prefetched and prefetched[0][1][1][0].shape == (value_chunk(p), 3)
+    assert [entry for entry in called if entry[0] == "values"] and all(
+        entry == prefetched[0] for entry in called if entry[0] == "values")
+    through_optimizer = fwd.evaluate_designs(p, designs, OPTIONS, kernel="optimizer")
+    assert np.array_equal(through_values["valid"], through_optimizer["valid"])
+    assert np.array_equal(through_values["feasible"], through_optimizer["feasible"])
+    for name in ("objective", "drawbar_pull", "sinkage", "torque", "violation", "sample_objective_quantile"):
+        np.testing.assert_allclose(through_values[name], through_optimizer[name], rtol=1e-10, atol=1e-12,
+                                   err_msg=name)
+    np.testing.assert_allclose(through_values["chance_probability"], through_optimizer["chance_probability"],
+                               rtol=0, atol=1e-12)
+
+
 def test_infeasible_chance_limit_report():
     p = problem().replace(chance={"sinkage": (0.02, 0.01)})
     result = fwd.optimize(p, OPTIONS.replace(verify=False))

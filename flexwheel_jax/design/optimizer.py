@@ -471,11 +471,12 @@ def evaluate_designs(problem: Problem, designs, options: Optional[Options] = Non
             - "optimizer" (default): the optimiser's kernel with zero iterations, in batches of
               its `lanes` designs (the padded number of starts): no extra compilation after
               `warm_up` or `optimize`, but each design costs a value and a 3-tangent Jacobian.
-            - "values": the values-only kernel of `evaluate_values`, `VALUE_CHUNK` designs per
-              call (a smaller grid is padded to one call): one more kernel to compile (or
-              load: `prefetch_values` starts that in the background), then about a tenth of
-              the time per design (the 41 x 41 grid of the default problem: 0.015 s against
-              0.20 s).
+            - "values": the values-only kernel of `evaluate_values`, `value_chunk(problem)`
+              designs per call (`VALUE_CHUNK`; fewer for a robust problem; a smaller grid is
+              padded to one call): one more kernel to compile (or load: `prefetch_values`
+              starts that in the background), then about a tenth of the time per design (the
+              41 x 41 grid of the default problem: 0.015 s against 0.20 s), half for a robust
+              problem (its 21 x 21 grid: 4.0 s against 8.7 s).
             The two give the same values; a design is invalid in both where its values are not
             finite, and with "optimizer" also where its Jacobian is not.
 
@@ -491,7 +492,7 @@ def evaluate_designs(problem: Problem, designs, options: Optional[Options] = Non
     if kernel == "values":
         value_kernel, data = _value_kernel(problem, options)
         z = np.asarray(scaled_design(problem, flat), data.lower.dtype)
-        F, q = _in_chunks(value_kernel, z, data, progress, whole_chunks=True)
+        F, q = _in_chunks(value_kernel, z, data, value_chunk(problem), progress, whole_chunks=True)
     elif kernel == "optimizer":
         F, q = _optimizer_rows(problem, flat, options, progress)
     else:
@@ -546,8 +547,21 @@ def _grid_quantities(problem: Problem, F: np.ndarray, q: dict[str, np.ndarray]) 
 
 _VALUE_KERNELS: dict[Any, Callable] = {}
 #: Designs per call of a value kernel: larger batches run in chunks of this many rows (the
-#: last one padded), so every batch larger than this reuses one compiled shape.
+#: last one padded), so every batch larger than this reuses one compiled shape. A robust problem's
+#: call holds fewer designs (`value_chunk`).
 VALUE_CHUNK = 256
+
+
+def value_chunk(problem: Problem) -> int:
+    """Designs per call of the problem's value kernel: `VALUE_CHUNK`, or for a robust problem (each
+    design evaluated at the nominal soil and every sample) the largest power of two with at most
+    `VALUE_CHUNK` model evaluations per call in all, and at least one design. At 256 designs a call
+    of the robust mission's kernel (512 samples) asked for 31 GB; the robust single-point problem's
+    (2048 samples) peaked at 1.3 GB."""
+    if problem.uncertainty is None:
+        return VALUE_CHUNK
+    per_design = problem.uncertainty.samples + 1
+    return 1 << max(0, (VALUE_CHUNK // per_design).bit_length() - 1)
 
 
 def _value_kernel(problem: Problem, options: Options) -> tuple[Callable, Any]:
@@ -568,21 +582,21 @@ def _value_kernel(problem: Problem, options: Options) -> tuple[Callable, Any]:
 
 def prefetch_values(problem: Problem, options: Optional[Options] = None) -> None:
     """Start loading (or compiling) the values-only kernel of `evaluate_values` and of
-    `evaluate_designs(..., kernel="values")` in a background thread, for batches of
-    `VALUE_CHUNK` designs or more (`kernel_store.StoredJit.prefetch`; nothing happens when the
+    `evaluate_designs(..., kernel="values")` in a background thread, for its one call shape of
+    `value_chunk(problem)` designs (`kernel_store.StoredJit.prefetch`; nothing happens when the
     exported-kernel store is off, or for a Python mass model)."""
     kernel, data = _value_kernel(problem, options or Options())
-    kernel.prefetch(np.zeros((VALUE_CHUNK, 3), data.lower.dtype), data)
+    kernel.prefetch(np.zeros((value_chunk(problem), 3), data.lower.dtype), data)
 
 
-def _in_chunks(kernel: Callable, z: np.ndarray, data, progress: bool = False,
+def _in_chunks(kernel: Callable, z: np.ndarray, data, chunk: int, progress: bool = False,
                whole_chunks: bool = False) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-    """kernel(z, data) over the rows of z: in one call up to `VALUE_CHUNK` rows, else in chunks of
-    that size (the last one padded with copies of the first row, whose results are dropped).
-    `whole_chunks`: pad a smaller batch to one chunk too, so that every batch size uses the one
-    compiled shape (the one `prefetch_values` loads)."""
+    """kernel(z, data) over the rows of z: in one call up to `chunk` rows (`value_chunk`), else in
+    chunks of that size (the last one padded with copies of the first row, whose results are
+    dropped). `whole_chunks`: pad a smaller batch to one chunk too, so that every batch size uses
+    the one compiled shape (the one `prefetch_values` loads)."""
     n = len(z)
-    size = VALUE_CHUNK if whole_chunks else (min(n, VALUE_CHUNK) or 1)   # empty: one call on no rows
+    size = chunk if whole_chunks else (min(n, chunk) or 1)   # empty: one call on no rows
     padded = np.concatenate([z, np.repeat(z[:1], -n % size, axis=0)])
     chunks = [jax.device_get(kernel(padded[start:start + size], data))
               for start in _batches(range(0, max(len(padded), 1), size), n, progress)]
@@ -609,7 +623,7 @@ def evaluate_values(problem: Problem, designs, options: Optional[Options] = None
     """
     kernel, data = _value_kernel(problem, options or Options())
     z = scaled_design(problem, np.asarray(designs, float).reshape(-1, 3))
-    F, q = _in_chunks(kernel, np.asarray(z, data.lower.dtype), data)
+    F, q = _in_chunks(kernel, np.asarray(z, data.lower.dtype), data, value_chunk(problem))
     constraints = F[:, 1:]
     feasible = q["valid"] & np.all(constraints <= 0.0, axis=1)
     return dict(q, constraints=constraints, feasible=feasible)
