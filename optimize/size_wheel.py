@@ -10,8 +10,9 @@ objective over the diameter-width plane at the optimum's lambda, with the limit 
 the infeasible region, the optimum and the optimiser's path. Outputs default to
 optimize/out/<problem>.json and .png. Exit status: 0 for a feasible result, 1 when the
 problem is infeasible or has no valid design (or a Pareto front was asked for and none could be
-traced: the reason is printed), 2 for a bad problem file, 141 when the reader closed the output
-early (``| head``).
+traced: the reason is printed) or when XLA ran out of memory (the sizes to lower are printed:
+starts, [uncertainty] samples, Pareto points), 2 for a bad problem file, 141 when the reader
+closed the output early (``| head``).
 
 A mission problem ([vehicle] and [[conditions]], e.g. optimize/problems/pressurized_rover_mission.toml)
 prints the operating point of every condition. With a [pareto] section, or --pareto, it also
@@ -72,6 +73,38 @@ def main(argv=None) -> int:
     except UsageError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
+    try:
+        return _run(args, problem, points, json_path, plot_path)
+    except Exception as err:
+        words = _out_of_memory_words(err, problem, args, points)
+        if words is None:
+            raise
+        print(f"error: {words}", file=sys.stderr)
+        return 1
+
+
+def _out_of_memory_words(err: Exception, problem, args, points: Optional[int]) -> Optional[str]:
+    """What to say when XLA ran out of memory (`RESOURCE_EXHAUSTED`), naming the sizes that set a
+    kernel call's memory and how to lower them; None for any other error."""
+    import jax
+
+    if not isinstance(err, jax.errors.JaxRuntimeError) or "RESOURCE_EXHAUSTED" not in str(err):
+        return None
+    detail = str(err).strip().splitlines()[0]
+    lanes = f"{args.starts} designs at once (--starts {args.starts}"
+    lanes += f"; the Pareto front's {points - 2} interior points, --points {points})" if points else ")"
+    soils, lower = "", "--starts" + (" or --points" if points else "")
+    if problem.uncertainty is not None:
+        samples = problem.uncertainty.samples
+        soils = f", each at {samples + 1} soils (the nominal one and [uncertainty] samples = {samples})"
+        lower = f"[uncertainty] samples or {lower}"
+    return (f"out of memory ({detail}). The optimiser evaluates {lanes}{soils}, with their "
+            f"Jacobians: lower {lower}.")
+
+
+def _run(args, problem, points: Optional[int], json_path: Path, plot_path: Optional[Path]) -> int:
+    """The sizing after the arguments and the problem are read: optimum, table, JSON, front,
+    figure, model-form spread; returns the exit status."""
     import flexwheel_jax.design as fwd
 
     # One kernel width for the optimum and the front's lanes: one compilation serves both.

@@ -16,6 +16,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import jax
 import numpy as np
 import pytest
 from helpers import assert_statistic_gradients, cached_runs, problem_file_error
@@ -230,6 +231,38 @@ def test_values_kernel_matches_the_optimiser_kernel_on_a_robust_grid(monkeypatch
                                    err_msg=name)
     np.testing.assert_allclose(through_values["chance_probability"], through_optimizer["chance_probability"],
                                rtol=0, atol=1e-12)
+
+
+def test_size_wheel_out_of_memory_names_the_sizes_to_lower(tmp_path, monkeypatch, capsys):
+    # XLA's RESOURCE_EXHAUSTED (a robust mission's values kernel once asked for 31 GB) ended in a
+    # traceback. Now the script says what ran out and which sizes to lower, and exits with 1; any other
+    # error still propagates. The solve is replaced by the error: nothing is compiled here.
+    from helpers import load_script
+
+    size_wheel = load_script(ROOT / "optimize" / "size_wheel.py", "size_wheel_out_of_memory")
+    monkeypatch.setattr(size_wheel, "_prefetch", lambda *args, **kwargs: None)
+    monkeypatch.setattr(fwd, "warm_up", lambda *args, **kwargs: 0.0)
+    message = "RESOURCE_EXHAUSTED: Out of memory allocating 30831286472 bytes."
+
+    def exhausted(*args, **kwargs):
+        raise jax.errors.JaxRuntimeError(message)
+
+    monkeypatch.setattr(fwd, "optimize", exhausted)
+    argv = [str(SMALL), "--no-plot", "--quiet", "--starts", "4", "--json", str(tmp_path / "r.json")]
+    assert size_wheel.main(argv) == 1
+    err = capsys.readouterr().err
+    assert f"error: out of memory ({message})" in err
+    samples = problem().uncertainty.samples
+    assert f"4 designs at once (--starts 4), each at {samples + 1} soils" in err
+    assert f"[uncertainty] samples = {samples}" in err and "lower [uncertainty] samples or --starts" in err
+    assert "Traceback" not in err
+
+    def other(*args, **kwargs):
+        raise jax.errors.JaxRuntimeError("INTERNAL: something else")
+
+    monkeypatch.setattr(fwd, "optimize", other)
+    with pytest.raises(jax.errors.JaxRuntimeError, match="INTERNAL"):
+        size_wheel.main(argv)
 
 
 def test_infeasible_chance_limit_report():
