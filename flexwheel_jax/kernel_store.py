@@ -241,7 +241,7 @@ class StoredJit:
         wait). `executables`: False to neither read nor write the executable (one failed to run)."""
         path = path or self._path(in_tree, avals)
         options = self._compiler_options()
-        executable = _executable_path(path, options)
+        executable = _executable_path(path, options) if executables else None
         loaded = _read_executable(executable) if executables else None
         if loaded is not None:                  # no GIL-bound step left: later prefetches need not wait
             if turn is not None:

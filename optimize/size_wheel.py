@@ -418,10 +418,10 @@ def _grid_kernel(problem) -> str:
     A robust problem's too, a design or a few per call (`value_chunk`): it compiles while the
     robust optimum is sought, and a value costs half a value and Jacobian (the robust main job's
     21 x 21 grid 9.0-10.3 s -> 4.8-4.9 s; its warm runs 23.7 and 27.0 s -> 19.2 and 19.7 s, its
-    cold one 42.0 -> 38.8 s). A single-point problem's: the optimiser's, already compiled, so a cold run compiles
-    one kernel fewer (three alternating runs: cold 10.27, 10.44, 10.47 -> 9.61, 9.77, 10.48 s;
-    warm 2.39-2.56 -> 2.52-2.58 s, the 41 x 41 grid 0.3 s slower)."""
-    return "values" if problem.mission is not None or problem.uncertainty is not None else "optimizer"
+    cold one 42.0 -> 38.8 s). A nominal single-point problem's: the optimiser's, already compiled,
+    so a cold run compiles one kernel fewer (three alternating runs: cold 10.27, 10.44, 10.47 ->
+    9.61, 9.77, 10.48 s; warm 2.39-2.56 -> 2.52-2.58 s, the 41 x 41 grid 0.3 s slower)."""
+    return "optimizer" if problem.mission is None and problem.uncertainty is None else "values"
 
 
 def _contour_label(problem, name: str, limit: float, unit: str) -> str:

@@ -22,6 +22,27 @@ def relative_error(value, reference, scale=None) -> float:
     return float(np.max(np.abs(value - reference) / np.maximum(scale, 1e-300)))
 
 
+def record_stored_kernels(monkeypatch) -> tuple[list, list]:
+    """(prefetched, called): lists that gain (kernel name, signature) for every
+    `kernel_store.StoredJit.prefetch` and call from here on (the kernels still run)."""
+    from flexwheel_jax import kernel_store
+
+    prefetched, called = [], []
+    prefetch, call = kernel_store.StoredJit.prefetch, kernel_store.StoredJit.__call__
+
+    def recording_prefetch(self, *args):
+        prefetched.append((self.name, kernel_store._stored_call(args)[1]))
+        return prefetch(self, *args)
+
+    def recording_call(self, *args):
+        called.append((self.name, kernel_store._stored_call(args)[1]))
+        return call(self, *args)
+
+    monkeypatch.setattr(kernel_store.StoredJit, "prefetch", recording_prefetch)
+    monkeypatch.setattr(kernel_store.StoredJit, "__call__", recording_call)
+    return prefetched, called
+
+
 def load_script(path, module_name: str):
     """Import a script (e.g. experiments/*.py) as a module without running its __main__ block."""
     import importlib.util

@@ -509,23 +509,11 @@ def test_the_values_kernel_evaluates_a_grid_as_the_optimizer_kernel_does():
 def test_prefetch_values_loads_the_shape_every_values_grid_uses(monkeypatch):
     """`prefetch_values` starts the values kernel for the one shape (`VALUE_CHUNK` rows) that
     evaluate_designs(kernel="values") calls for any grid size, here 3 and 300 designs."""
-    from flexwheel_jax import kernel_store
     from flexwheel_jax.design.optimizer import VALUE_CHUNK
+    from helpers import record_stored_kernels
 
     problem = fwd.load_problem(MAIN_PROBLEM)
-    prefetched, called = [], []
-    prefetch, call = kernel_store.StoredJit.prefetch, kernel_store.StoredJit.__call__
-
-    def recording_prefetch(self, *args):
-        prefetched.append((self.name, kernel_store._stored_call(args)[1]))
-        return prefetch(self, *args)
-
-    def recording_call(self, *args):
-        called.append((self.name, kernel_store._stored_call(args)[1]))
-        return call(self, *args)
-
-    monkeypatch.setattr(kernel_store.StoredJit, "prefetch", recording_prefetch)
-    monkeypatch.setattr(kernel_store.StoredJit, "__call__", recording_call)
+    prefetched, called = record_stored_kernels(monkeypatch)
     fwd.prefetch_values(problem, OPTIONS)
     assert len(prefetched) == 1 and prefetched[0][0] == "values"
     assert prefetched[0][1][1][0].shape == (VALUE_CHUNK, 3)

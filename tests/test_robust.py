@@ -206,18 +206,13 @@ def test_value_chunk_bounds_a_robust_calls_model_evaluations():
 def test_values_kernel_matches_the_optimiser_kernel_on_a_robust_grid(monkeypatch):
     """The size_wheel figure's path for a robust problem (evaluate_designs(kernel="values"), a few
     designs per call, the shape `prefetch_values` loads) gives the optimiser kernel's numbers."""
-    from flexwheel_jax import kernel_store
     from flexwheel_jax.design.optimizer import value_chunk
+    from helpers import record_stored_kernels
 
     p = problem()
     rng = np.random.default_rng(5)
     designs = rng.uniform(p.lower, p.upper, (5, 3))
-    prefetched, called = [], []
-    prefetch, call = kernel_store.StoredJit.prefetch, kernel_store.StoredJit.__call__
-    monkeypatch.setattr(kernel_store.StoredJit, "prefetch", lambda self, *args: (
-        prefetched.append((self.name, kernel_store._stored_call(args)[1])), prefetch(self, *args))[1])
-    monkeypatch.setattr(kernel_store.StoredJit, "__call__", lambda self, *args: (
-        called.append((self.name, kernel_store._stored_call(args)[1])), call(self, *args))[1])
+    prefetched, called = record_stored_kernels(monkeypatch)
     fwd.prefetch_values(p, OPTIONS)
     through_values = fwd.evaluate_designs(p, designs, OPTIONS, kernel="values")
     assert prefetched and prefetched[0][1][1][0].shape == (value_chunk(p), 3)

@@ -151,10 +151,10 @@ class ParetoFront:
         slope_unit = f"{ua} per {ub}"
         heads = [a, b, "diameter", "width", "lam", "trade-off"]
         units = [ua, ub, "m", "m", "-", slope_unit]
-        columns = [_aligned([p[a] for p in self.points], 6), _aligned([p[b] for p in self.points], 6),
-                   [f"{p['diameter']:.4f}" for p in self.points], [f"{p['width']:.4f}" for p in self.points],
-                   [f"{p['lam']:.3f}" for p in self.points], _aligned([p["trade_off"] for p in self.points], 4)]
-        cells = [list(row) for row in zip(*columns)] if self.points else []
+        a_cells, b_cells, slopes = (_aligned([p[k] for p in self.points], digits)
+                                    for k, digits in ((a, 6), (b, 6), ("trade_off", 4)))
+        cells = [[ac, bc, f"{p['diameter']:.4f}", f"{p['width']:.4f}", f"{p['lam']:.3f}", slope]
+                 for p, ac, bc, slope in zip(self.points, a_cells, b_cells, slopes)]
         widths = [max(len(h), len(u) + 2, *(len(c[i]) for c in cells)) for i, (h, u) in enumerate(zip(heads, units))]
         line = lambda row, last: "  ".join(x.rjust(w) for x, w in zip(row, widths)) + ("  " + last if last else "")
         lines = [f"Pareto front: {a} ({ua}) against {b} ({ub}), {len(self.points)} non-dominated points, "
