@@ -126,7 +126,7 @@ def _run(args, problem, points: Optional[int], json_path: Path, plot_path: Optio
     front_seconds = None
     if points:
         print(f"wrote {json_path}")
-        front_seconds = _front(problem, options, points, json_path, plot_path, args.quiet, result.feasible)
+        front_seconds = _front(problem, options, points, json_path, plot_path, args.quiet, result)
 
     plot_seconds, written = 0.0, []
     if plot_path is not None:
@@ -277,18 +277,21 @@ def _spread_in_background(problem, result):
     return future
 
 
-def _front(problem, options, points, json_path: Path, plot_path, quiet: bool, feasible: bool) -> float | None:
+def _front(problem, options, points, json_path: Path, plot_path, quiet: bool, optimum) -> float | None:
     """Trace, print and write the Pareto front; returns its wall time (s), or None (with the reason
-    printed) when there is none: an infeasible problem, or a front that cannot be traced."""
+    printed) when there is none: an infeasible problem, or a front that cannot be traced. The
+    `optimum` just found is the front's end for the problem's own objective (not solved again)."""
     import flexwheel_jax.design as fwd
 
-    if not feasible:
+    if not optimum.feasible:
         print("no Pareto front: no design meets the limits (above), so no point of a front can\n")
         return None
     objectives = problem.pareto[0] if problem.pareto else ("total_wheel_mass", "mission_energy")
+    reused = optimum if problem.objective in objectives else None
     started = time.perf_counter()
     try:
-        front = fwd.pareto_front(problem, options, points=points, objectives=objectives, progress=not quiet)
+        front = fwd.pareto_front(problem, options, points=points, objectives=objectives, progress=not quiet,
+                                 optimum=reused)
     except fwd.ProblemError as err:
         print(f"no Pareto front: {err}\n")
         return None

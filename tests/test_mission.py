@@ -353,6 +353,33 @@ def test_pareto_front_is_reproducible(problem, front):
     np.testing.assert_allclose(other_seed.values(), front.values(), rtol=1e-6)
 
 
+def test_pareto_front_reuses_the_optimum_as_its_end(problem, front, optimum):
+    """`optimum=` (size_wheel.py passes the optimum it has just found): that extreme is not solved
+    again, and the front is the one traced without it."""
+    assert problem.objective == "mission_energy"
+    seen = []
+    reused = fwd.pareto_front(problem, OPTIONS, points=6, progress=seen.append, optimum=optimum)
+    assert "front end: least mission_energy" not in {info["solve"] for info in seen}
+    assert "front end: least total_wheel_mass" in {info["solve"] for info in seen}
+    np.testing.assert_array_equal(reused.values(), front.values())
+    assert reused.evaluations == front.evaluations
+    assert reused.results[0] is optimum
+
+
+@pytest.mark.parametrize("change, words", [
+    (dict(problem=lambda p: p.replace(limits=dict(p.limits, wheel_mass=29.0))), "another problem"),
+    (dict(options=OPTIONS.replace(seed=3)), "other starts"),
+    (dict(options=OPTIONS.replace(starts=4)), "other starts"),
+    (dict(options=OPTIONS.replace(kkt_tolerance=1e-4)), "kkt_tolerance = 1e-06"),
+    (dict(objectives=("total_wheel_mass", "gradeability")), "neither of the front's objectives"),
+])
+def test_pareto_front_refuses_an_optimum_that_is_not_its_extreme(problem, optimum, change, words):
+    front_problem = change.get("problem", lambda p: p)(problem)
+    with pytest.raises(ValueError, match=words):
+        fwd.pareto_front(front_problem, change.get("options", OPTIONS), points=6,
+                         objectives=change.get("objectives"), optimum=optimum)
+
+
 def test_hypervolume_2d():
     points = np.array([[1.0, 3.0], [2.0, 2.0], [3.0, 1.0], [2.5, 2.5]])
     # staircase area against (4, 4): 3*1 + 2*1 + 1*1

@@ -660,11 +660,7 @@ def _optimize_problem(problem: Problem, options: Optional[Options], progress, la
         warnings.warn("flexwheel_jax.design runs in float32 (jax_enable_x64 is off): the KKT and "
                       "feasibility tolerances are loosened to 1e-3 / 1e-4 (enable float64 for 1e-6 / 1e-7)",
                       stacklevel=2)
-        options = options.replace(kkt_tolerance=max(options.kkt_tolerance, 1e-3),
-                                  feasibility_tolerance=max(options.feasibility_tolerance, 1e-4),
-                                  report_feasibility_tolerance=max(options.report_feasibility_tolerance, 1e-4),
-                                  gradient_tolerance=max(options.gradient_tolerance, 1e-5),
-                                  active_tolerance=max(options.active_tolerance, 1e-3))
+    options = working_options(options)
     started = time.perf_counter()
     runner = _Runner(problem, options)
     bar = _Progress(progress, label=label)
@@ -675,6 +671,18 @@ def _optimize_problem(problem: Problem, options: Optional[Options], progress, la
     if problem.uncertainty is not None and options.verify:
         _verify(problem, result, options)
     return result
+
+
+def working_options(options: Options) -> Options:
+    """The options a solve runs with: as given in float64; in float32 (`jax_enable_x64` off) the
+    KKT, feasibility, gradient and activity tolerances loosened to what float32 can resolve."""
+    if jnp.result_type(float) == jnp.float64:
+        return options
+    return options.replace(kkt_tolerance=max(options.kkt_tolerance, 1e-3),
+                           feasibility_tolerance=max(options.feasibility_tolerance, 1e-4),
+                           report_feasibility_tolerance=max(options.report_feasibility_tolerance, 1e-4),
+                           gradient_tolerance=max(options.gradient_tolerance, 1e-5),
+                           active_tolerance=max(options.active_tolerance, 1e-3))
 
 
 def _verify(problem: Problem, result: DesignResult, options: Options) -> None:

@@ -34,7 +34,8 @@ from typing import Callable, Optional, Union
 import numpy as np
 
 from .mission import OBJECTIVE_SENSE
-from .optimizer import Options, _optimize, _optimize_problem, _Progress, _Runner, scaled_design
+from .optimizer import (Options, _optimize, _optimize_problem, _Progress, _Runner, problem_design, scaled_design,
+                        start_points, working_options)
 from .problem import Problem, ProblemError, display_unit
 from .report import DesignResult, _aligned, _plain
 
@@ -213,9 +214,55 @@ def _better(candidate: DesignResult, incumbent: Optional[DesignResult], sense: f
     return candidate.feasible and sense * candidate.objective > sense * incumbent.objective + 1e-12 * abs(incumbent.objective)
 
 
+def _reused_extreme(optimum: DesignResult, problem: Problem, options: Options, objectives) -> str:
+    """The objective whose extreme `optimum` is; raises `ValueError` naming what differs when it is
+    not `optimize(problem with that objective, options)`'s result (another problem, limits, starts,
+    seed or tolerances), so that a reused optimum is the extreme the front would have solved for."""
+    name = getattr(optimum, "objective_name", None)
+    if name not in objectives:
+        raise ValueError(f"pareto_front(optimum=...): the optimum's objective {name!r} is neither of the "
+                         f"front's objectives {list(objectives)}")
+    if optimum.problem.replace(pareto=None) != problem.replace(objective=name, pareto=None):
+        raise ValueError(f"pareto_front(optimum=...): the optimum is of another problem than the front's "
+                         f"({problem.source or problem.name} with objective {name}: bounds, limits, vehicle, "
+                         "conditions or model differ)")
+    working = working_options(options)
+    starts = problem_design(problem, start_points(problem, working.starts, working.seed))
+    if len(optimum.starts) != len(starts) or not np.allclose([row["start"] for row in optimum.starts], starts,
+                                                             rtol=1e-12, atol=0.0):
+        raise ValueError(f"pareto_front(optimum=...): the optimum was solved from other starts than "
+                         f"Options(starts={working.starts}, seed={working.seed}) gives")
+    tolerances = {"kkt_tolerance": working.kkt_tolerance, "feasibility_tolerance": working.feasibility_tolerance}
+    for key, value in tolerances.items():
+        if optimum.kkt.get(key) != value:
+            raise ValueError(f"pareto_front(optimum=...): the optimum was solved with {key} = "
+                             f"{optimum.kkt.get(key)!r}, the front's options have {value!r}")
+    return name
+
+
+def _extremes(problem: Problem, options: Options, objectives, progress, optimum: Optional[DesignResult]):
+    """({objective: its single-objective optimum}, evaluations): `optimum` (checked by
+    `_reused_extreme`) for its objective, a multi-start `optimize` for the other(s)."""
+    reused = _reused_extreme(optimum, problem, options, objectives) if optimum is not None else None
+    extremes, evaluations = {}, 0
+    for name in objectives:
+        if name == reused:
+            result = optimum
+        else:
+            label = f"front end: {'most' if OBJECTIVE_SENSE[name] > 0 else 'least'} {name}"
+            result = _optimize_problem(problem.replace(objective=name), options, progress, label)
+        evaluations += result.evaluations
+        if not result.feasible:
+            raise ProblemError(f"{problem.source or problem.name}: no feasible design for the front's extreme "
+                               f"({name}): {result.message}")
+        extremes[name] = result
+    return extremes, evaluations
+
+
 def pareto_front(problem: Problem, options: Optional[Options] = None, points: Optional[int] = None,
                  objectives: Optional[tuple[str, str]] = None,
-                 progress: bool | Callable[[dict], None] = False) -> ParetoFront:
+                 progress: bool | Callable[[dict], None] = False,
+                 optimum: Optional[DesignResult] = None) -> ParetoFront:
     """The front of two mission objectives (module docstring).
 
     Args:
@@ -226,10 +273,14 @@ def pareto_front(problem: Problem, options: Optional[Options] = None, points: Op
         progress: as in `optimize`: a bar per solve, labelled "front end: least <A>" (or "most"),
             the same for B, and "front: <n> interior points"; or a callback, whose dicts carry
             that label as ``solve``.
+        optimum: `optimize(problem, options)`'s result when the problem's objective is A or B (a
+            script that has just sized the wheel): that extreme is not solved again. Its
+            evaluations still count in the front's; the wall time is this call's.
 
     Returns:
         A `ParetoFront`. Raises `ProblemError` when the problem is not a mission or when an
-        extreme solve finds no feasible design (its report is in the message).
+        extreme solve finds no feasible design (its report is in the message), and `ValueError`
+        when `optimum` is not that extreme (another objective, problem, starts or tolerances).
     """
     if problem.mission is None:
         raise ProblemError(f"{problem.source or problem.name}: a Pareto front needs a mission problem ([vehicle])")
@@ -245,15 +296,7 @@ def pareto_front(problem: Problem, options: Optional[Options] = None, points: Op
     options = options.replace(lanes=max(options.starts, points - 2, options.lanes))
     started = time.perf_counter()
     a, b = objectives
-    extremes, evaluations = {}, 0
-    for name in (a, b):
-        label = f"front end: {'most' if OBJECTIVE_SENSE[name] > 0 else 'least'} {name}"
-        result = _optimize_problem(problem.replace(objective=name), options, progress, label)
-        evaluations += result.evaluations
-        if not result.feasible:
-            raise ProblemError(f"{problem.source or problem.name}: no feasible design for the front's extreme "
-                               f"({name}): {result.message}")
-        extremes[name] = result
+    extremes, evaluations = _extremes(problem, options, objectives, progress, optimum)
     at_a, at_b = extremes[a], extremes[b]          # at_a optimises A, at_b optimises B
     b_best, b_worst = getattr(at_b, b), getattr(at_a, b)
     to_si = 1.0 / display_unit(b)[1]
