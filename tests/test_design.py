@@ -313,6 +313,22 @@ def test_mass_multiplier_is_the_value_of_one_more_kg():
     assert sentence and "N of drawbar pull" in sentence[0]
 
 
+def test_float32_optimum_is_within_the_documented_accuracy():
+    """docs/mission.md, "float32": with x64 off `optimize` warns, loosens its tolerances (KKT 1e-3,
+    feasibility 1e-4) and still finds the float64 optimum of the default problem: its objective
+    within 1e-4 relative, the design within 5e-4 relative (an active limit may be exceeded by 1e-4
+    of itself, and the design moves with it), the same active limits, met to 1e-4."""
+    wide = solved(str(MAIN_PROBLEM))
+    with jax.enable_x64(False):
+        problem = fwd.load_problem(MAIN_PROBLEM)
+        with pytest.warns(UserWarning, match="runs in float32"):
+            narrow = fwd.optimize(problem, OPTIONS)
+    assert narrow.status == "optimal" and narrow.feasible and narrow.kkt["kkt_tolerance"] == 1e-3
+    assert narrow.objective == pytest.approx(wide.objective, rel=1e-4)
+    np.testing.assert_allclose(narrow.design, wide.design, rtol=5e-4)
+    assert narrow.active_limits == wide.active_limits
+
+
 def test_returns_best_feasible_start_and_report():
     result = solved(str(MAIN_PROBLEM))
     assert len(result.starts) == OPTIONS.starts

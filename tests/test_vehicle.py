@@ -218,3 +218,49 @@ def test_scan_grid_is_quadratic_in_slip_and_even_in_slope():
     np.testing.assert_allclose(grid, 0.95 * t**2, rtol=1e-15)
     slopes = np.asarray(fv.scan_grid(slips._replace(grade=jnp.asarray(True), upper=jnp.asarray(fv.MAX_SLOPE)), dtype))
     np.testing.assert_allclose(slopes, fv.MAX_SLOPE * t, rtol=1e-15)
+
+
+
+@jax.jit
+def _float32_outputs(wheel, soil, vehicle, condition):
+    """Operating point, gradeability and d energy / d diameter of one design (float32 inputs)."""
+    energy = lambda d: fv.operating_point(wheel.replace(diameter=d), soil, vehicle, condition).energy
+    point = fv.operating_point(wheel, soil, vehicle, condition)
+    grade = fv.gradeability(wheel, soil, vehicle)
+    return dict(slip=point.slip, energy=point.energy, sinkage=point.traction.sinkage, status=point.status,
+                slope=grade.slope, grade_status=grade.status, d_energy=jax.grad(energy)(wheel.diameter))
+
+
+def test_float32_accuracy_matches_documented_bound():
+    """docs/mission.md, "float32": with float32 inputs the operating slip, its energy and sinkage,
+    the gradeability and d energy / d diameter stay float32 and finite, within the documented
+    bounds of float64 (slip 1e-4, energy and sinkage 1e-4 relative, gradeability 1e-3 deg,
+    derivative 1e-3 relative), with the same flags. float64 through the scalar kernels of the
+    tests above (its derivative by central differences), float32 through one kernel of its own."""
+    rng = np.random.default_rng(5)
+    float32 = lambda tree: jax.tree_util.tree_map(lambda x: jnp.asarray(x, jnp.float32), tree)
+    operating, grade = compiled("operating", "flexible"), compiled("grade", "flexible")
+    valid = 0
+    for _ in range(48):
+        # Python floats, as the tests above pass: the float64 calls reuse their kernels' signature
+        diameter, width, lam, slope, tow, mass = (float(rng.uniform(lo, hi)) for lo, hi in (
+            (0.6, 1.6), (0.15, 0.6), (0.3, 1.0), (0.0, 25.0), (0.0, 300.0), (4000.0, 12000.0)))
+        condition = fv.Condition(slope=math.radians(slope), tow=tow)
+        rover = ROVER.replace(mass=mass)
+        wheel = WHEEL.replace(diameter=diameter, width=width, lam=lam)
+        narrow = _float32_outputs(float32(wheel), float32(SOIL), float32(rover), float32(condition))
+        for name in ("slip", "energy", "sinkage", "slope", "d_energy"):
+            assert narrow[name].dtype == jnp.float32 and np.isfinite(float(narrow[name])), name
+        point, climb = operating(wheel, SOIL, rover, condition), grade(wheel, SOIL, rover)
+        assert int(narrow["status"]) == int(point.status) and int(narrow["grade_status"]) == int(climb.status)
+        assert abs(math.degrees(float(narrow["slope"]) - float(climb.slope))) < 1e-3
+        if int(point.status) != 0:
+            continue
+        valid += 1
+        energy = lambda d: float(operating(WHEEL.replace(diameter=d, width=width, lam=lam), SOIL, rover,
+                                           condition).energy)
+        assert abs(float(narrow["slip"]) - float(point.slip)) < 1e-4
+        assert float(narrow["energy"]) == pytest.approx(float(point.energy), rel=1e-4)
+        assert float(narrow["sinkage"]) == pytest.approx(float(point.traction.sinkage), rel=1e-4)
+        assert float(narrow["d_energy"]) == pytest.approx(central_difference(energy, diameter, 1e-5), rel=1e-3)
+    assert valid > 20
