@@ -20,7 +20,7 @@ solved by L-BFGS (`optax.scale_by_lbfgs` directions, Armijo backtracking with sa
 quadratic interpolation, memory reset when a pair has no positive curvature; exactly one model
 evaluation per loop step, with the Jacobian of f and g from forward-mode differentiation
 through `fw.traction_point`, i.e. implicitly through the sinkage solves). After each inner
-solve mu_j <- max(0, mu_j + rho g_j); rho grows tenfold when the largest violation did
+solve mu_j <- max(0, mu_j + rho g_j); rho starts at 100 (`Options.penalty_initial`) and grows tenfold when the largest violation did
 not shrink by 4. Inner solves are inexact at first (gradient tolerance 1e-4, tightened
 tenfold per outer iteration down to `gradient_tolerance`). Invalid designs (model status != 0) get Phi = 1e3 + |z - 1/2|^2, so a
 line search never accepts them and no NaN enters the iteration.
@@ -88,7 +88,11 @@ class Options:
         max_outer: augmented-Lagrangian (multiplier) iterations.
         max_inner: L-BFGS iterations per inner solve.
         gradient_tolerance: inner stop on max |dPhi/dv|.
-        penalty_initial, penalty_growth, penalty_max: rho schedule.
+        penalty_initial, penalty_growth, penalty_max: rho schedule. The first inner solve
+            misses an active limit by about mu*/rho: the multipliers of the scaled problem are
+            the objective's elasticities to the limits, of order one (the default mission's
+            0.5-0.8), so rho starts at 100 (under 1 % there; from 10 the missions took 30-40 %
+            more evaluations: docs/mission.md, "The initial penalty").
         memory_size: L-BFGS memory.
         active_tolerance: a limit is reported active when its relative slack is below this.
         nodes: quadrature nodes (front arc; `quadrature.segment_nodes`) passed to `traction_point`.
@@ -107,7 +111,7 @@ class Options:
     max_inner: int = 200
     gradient_tolerance: float = 1e-10
     inner_tolerance_initial: float = 1e-4
-    penalty_initial: float = 10.0
+    penalty_initial: float = 100.0
     penalty_growth: float = 10.0
     penalty_max: float = 1e8
     memory_size: int = 10
