@@ -91,8 +91,8 @@ class Options:
         penalty_initial, penalty_growth, penalty_max: rho schedule. The first inner solve
             misses an active limit by about mu*/rho: the multipliers of the scaled problem are
             the objective's elasticities to the limits, of order one (the default mission's
-            0.5-0.8), so rho starts at 100 (under 1 % there; from 10 the missions took 30-40 %
-            more evaluations: docs/mission.md, "The initial penalty").
+            0.5-0.8), so rho starts at 100 (under 1 % there; from 10 the mission problems took
+            23-67 % more evaluations: docs/mission.md, "The initial penalty").
         memory_size: L-BFGS memory.
         active_tolerance: a limit is reported active when its relative slack is below this.
         nodes: quadrature nodes (front arc; `quadrature.segment_nodes`) passed to `traction_point`.
