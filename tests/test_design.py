@@ -321,8 +321,9 @@ def test_float32_optimum_is_within_the_documented_accuracy():
     wide = solved(str(MAIN_PROBLEM))
     with jax.enable_x64(False):
         problem = fwd.load_problem(MAIN_PROBLEM)
-        with pytest.warns(UserWarning, match="runs in float32"):
+        with pytest.warns(UserWarning, match="runs in float32") as record:
             narrow = fwd.optimize(problem, OPTIONS)
+    assert [w.filename for w in record if "float32" in str(w.message)] == [__file__]   # the caller's line
     assert narrow.status == "optimal" and narrow.feasible and narrow.kkt["kkt_tolerance"] == 1e-3
     assert narrow.objective == pytest.approx(wide.objective, rel=1e-4)
     np.testing.assert_allclose(narrow.design, wide.design, rtol=5e-4)

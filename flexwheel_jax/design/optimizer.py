@@ -655,15 +655,17 @@ def optimize(problem: Problem, options: Optional[Options] = None,
     return _optimize_problem(problem, options, progress, "sizing")
 
 
-def _optimize_problem(problem: Problem, options: Optional[Options], progress, label: str) -> DesignResult:
-    """`optimize`, its progress bar labelled `label` (a Pareto front's extremes say which one they are)."""
+def _optimize_problem(problem: Problem, options: Optional[Options], progress, label: str,
+                      stacklevel: int = 3) -> DesignResult:
+    """`optimize`, its progress bar labelled `label` (a Pareto front's extremes say which one they are).
+    `stacklevel`: the float32 warning's, counted from here to the user's call (3: through `optimize`)."""
     options = options or Options()
     if options.starts < 1:
         raise ValueError(f"Options.starts = {options.starts} must be >= 1")
     if jnp.result_type(float) != jnp.float64:
         warnings.warn("flexwheel_jax.design runs in float32 (jax_enable_x64 is off): the KKT and "
                       "feasibility tolerances are loosened to 1e-3 / 1e-4 (enable float64 for 1e-6 / 1e-7)",
-                      stacklevel=2)
+                      stacklevel=stacklevel)
     options = working_options(options)
     started = time.perf_counter()
     runner = _Runner(problem, options)

@@ -250,7 +250,8 @@ def _extremes(problem: Problem, options: Options, objectives, progress, optimum:
             result = optimum
         else:
             label = f"front end: {'most' if OBJECTIVE_SENSE[name] > 0 else 'least'} {name}"
-            result = _optimize_problem(problem.replace(objective=name), options, progress, label)
+            # the float32 warning points at pareto_front's caller (through _extremes and pareto_front)
+            result = _optimize_problem(problem.replace(objective=name), options, progress, label, stacklevel=4)
         evaluations += result.evaluations
         if not result.feasible:
             raise ProblemError(f"{problem.source or problem.name}: no feasible design for the front's extreme "
