@@ -15,7 +15,7 @@ from pathlib import Path
 # every script a test starts (they inherit the environment) use the same options; they are part of
 # the compilation cache's key, so a script finds the kernels the tests compiled. Same IEEE
 # arithmetic; FLEXWHEEL_XLA_OPTIONS=fast runs the suite with the scripts' options, =default with
-# XLA's defaults. Measured: README, "Tests".
+# XLA's defaults. Measured: docs/performance.md, "The suite's short-run options".
 from flexwheel_jax.cache import OPTIONS_VARIABLE, use_fast_compile_options
 
 os.environ.setdefault(OPTIONS_VARIABLE, "short-runs")
