@@ -19,6 +19,7 @@ from .traction import (
     traction,
     traction_from_static,
     traction_point,
+    traction_stored,
     tread_thrust,
 )
 
@@ -85,6 +86,7 @@ __all__ = [
     "traction",
     "traction_from_static",
     "traction_point",
+    "traction_stored",
     "tread_thrust",
     "validate_inputs",
 ]

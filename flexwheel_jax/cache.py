@@ -44,8 +44,9 @@ from typing import Callable, NoReturn
 
 __all__ = ["CLOSED_OUTPUT_STATUS", "ENVIRONMENT_VARIABLE", "EXPORTED_SUBDIRECTORY", "FAST_COMPILE_FLAGS",
            "LONG_RUN_COMPILER_OPTIONS", "ONE_SHOT_COMPILER_OPTIONS", "OPTIONS_VARIABLE", "SHORT_RUN_FLAGS",
-           "cache_directory", "compile_mode", "enable_compilation_cache", "exit_process", "long_run_compiler_options",
-           "merged_xla_flags", "one_shot_compiler_options", "run_entry_point", "use_fast_compile_options"]
+           "cache_directory", "compile_mode", "enable_compilation_cache", "exit_process", "fast_compile_options_applied",
+           "long_run_compiler_options", "merged_xla_flags", "one_shot_compiler_options", "run_entry_point",
+           "use_fast_compile_options"]
 
 #: The environment variable that moves (a path) or disables (off/0/none/false/empty) the cache.
 ENVIRONMENT_VARIABLE = "FLEXWHEEL_CACHE_DIR"
@@ -179,6 +180,12 @@ def use_fast_compile_options() -> bool:
     os.environ["XLA_FLAGS"] = merged
     _APPLIED_FLAGS = flags
     return True
+
+
+def fast_compile_options_applied() -> bool:
+    """Whether this process asked for cheaper compilation (`use_fast_compile_options` returned
+    True), so that a process it starts for its kernels asks too."""
+    return _APPLIED_FLAGS is not None
 
 
 def _options_if_level(flags: tuple[str, ...], options: dict) -> dict | None:

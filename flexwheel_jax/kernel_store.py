@@ -215,6 +215,25 @@ class StoredJit:
 
         self._calls[signature] = _TURNS.submit(_loader(), load)
 
+    def stored(self, *args) -> bool:
+        """Whether a call with `args`' signature would load its compiled executable from the store
+        (written by an earlier process on this machine with this process's compile settings), so
+        that it neither traces nor compiles. False when the store is off, for an object made with
+        `store=False` or under a trace. A call or `prefetch` of a signature whose executable is not
+        stored exports (traces and lowers) and compiles it, unless the compilation cache has it.
+
+        Args:
+            *args: arguments of the shapes, dtypes and tree structure of the call (their values do
+                not matter).
+        """
+        stored = _stored_call(args) if self.store else None
+        if stored is None:
+            return False
+        entry = self._calls.get(stored[1])
+        if entry is not None and not isinstance(entry, Future):
+            return True                         # loaded in this process already
+        return _executable_path(self._path(*stored[1]), self._compiler_options()).is_file()
+
     def _key(self, in_tree, avals) -> str:
         """The entry's name on disk (module docstring: what it holds)."""
         parts = [self.name, repr(self.static_key), str(in_tree), ";".join(map(_signature, avals)),

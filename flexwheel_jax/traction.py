@@ -49,6 +49,7 @@ __all__ = [
     "traction_point",
     "traction",
     "prefetch_traction",
+    "traction_stored",
     "traction_from_static",
     "lyasko_sinkage",
     "bulldozing_resistance",
@@ -476,6 +477,22 @@ def prefetch_traction(wheel: Wheel, soil: Soil, load: ArrayLike, slip: ArrayLike
     batch = _small_batch(args) if is_concrete(*args) else None
     if batch is not None:
         _small_batch_kernel(nodes, batch[0]).prefetch(*batch[0])
+
+
+def traction_stored(wheel: Wheel, soil: Soil, load: ArrayLike, slip: ArrayLike, *,
+                    model: Model | None = None, nodes: int = DEFAULT_NODES) -> bool:
+    """Whether `traction` with arguments of these shapes would load its compiled kernel from the
+    kernel store (`kernel_store.StoredJit.stored`: an earlier process on this machine compiled it
+    with this process's compile settings), rather than trace and compile it.
+
+    Args: as `traction` (their values do not matter, only their shapes, dtypes and the model's
+    choices). Returns False when the kernel store is off and for calls of more than `SMALL_BATCH`
+    points (not stored).
+    """
+    model = as_model(model)
+    args = (wheel, soil, load, slip, model)
+    batch = _small_batch(args) if is_concrete(*args) else None
+    return batch is not None and _small_batch_kernel(nodes, batch[0]).stored(*batch[0])
 
 
 def traction(wheel: Wheel, soil: Soil, load: ArrayLike, slip: ArrayLike, *,

@@ -112,7 +112,7 @@ def _run(args, problem, points: Optional[int], json_path: Path, plot_path: Optio
     print(problem.describe())
     print()
 
-    _prefetch(problem, options, figure=plot_path is not None)
+    spread_loads = _prefetch(problem, options, figure=plot_path is not None)
     compile_seconds = fwd.warm_up(problem, options)
     print(f"compiled the optimiser in {compile_seconds:.1f} s", flush=True)
     started = time.perf_counter()
@@ -122,7 +122,7 @@ def _run(args, problem, points: Optional[int], json_path: Path, plot_path: Optio
     print()
     result.to_json(json_path)
     # The spread's kernels may still be compiling: it runs in the background while the figure is drawn.
-    spread = _spread_in_background(problem, result) if problem.mission is None else None
+    spread = _spread_in_background(problem, result, spread_loads) if problem.mission is None else None
     front_seconds = None
     if points:
         print(f"wrote {json_path}")
@@ -232,19 +232,28 @@ def _front_points(args, problem) -> int:
     return args.points if args.points is not None else (problem.pareto[1] if problem.pareto else 16)
 
 
-def _prefetch(problem, options, figure: bool) -> None:
+def _prefetch(problem, options, figure: bool):
     """Start the kernels' loads in background threads, traced one at a time in this order and
     compiled side by side: the optimiser's first, so that it is ready first
-    (kernel_store.StoredJit.prefetch), then the model-form spread's, then the figure's."""
+    (kernel_store.StoredJit.prefetch), then the model-form spread's, then the figure's. The
+    spread's kernels, when the store does not hold them yet (a cold run), compile in a process of
+    their own instead, beside this one's trace of the optimiser's kernel
+    (`fwd.start_model_spread_process`), and a thread loads each as soon as it is stored; returns
+    that thread's `Future` (its result: the process's exit status), or None."""
     import flexwheel_jax.design as fwd
 
+    spread_process = fwd.start_model_spread_process(problem, evaluated=True) if problem.mission is None else None
     fwd.prefetch_optimizer(problem, options)
-    if problem.mission is None:
+    spread_loads = None
+    if spread_process is not None:          # its kernels load here as soon as it has stored each
+        spread_loads = _in_background(fwd.wait_for_model_spread_process, spread_process, problem, evaluated=True)
+    elif problem.mission is None:
         fwd.prefetch_model_spread(problem, evaluated=True)
     if figure:                              # queued after the spread's kernels: the figure comes last
         _import_in_background("matplotlib.pyplot")
         if _grid_kernel(problem) == "values":
             fwd.prefetch_values(problem, options)
+    return spread_loads
 
 
 def _figures(problem, result, plot_path: Path, grid: int, options, progress: bool) -> list[Path]:
@@ -261,20 +270,22 @@ def _figures(problem, result, plot_path: Path, grid: int, options, progress: boo
     return written
 
 
-def _spread_in_background(problem, result):
+def _spread_in_background(problem, result, spread_loads=None):
     """`fwd.model_spread` of the optimum started in a thread (a `concurrent.futures.Future` of its
     rows): in a cold run its kernels are still compiling when the optimum is found, and the figure,
     drawn meanwhile, needs only the optimiser's kernel. The problem's own row reads the optimum's
-    evaluation (`_EVALUATED`)."""
-    from concurrent.futures import ThreadPoolExecutor
-
+    evaluation (`_EVALUATED`). With the spread's kernels compiling in a process of their own
+    (`_prefetch`), the thread first waits for `spread_loads`, the thread loading them."""
     import flexwheel_jax.design as fwd
 
     evaluated = result.per_slip if result.status in _EVALUATED else None
-    pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="model-spread")
-    future = pool.submit(fwd.model_spread, problem, result.design, evaluated=evaluated)
-    pool.shutdown(wait=False)           # its one thread ends with the task
-    return future
+
+    def model_spread():
+        if spread_loads is not None:
+            spread_loads.result()
+        return fwd.model_spread(problem, result.design, evaluated=evaluated)
+
+    return _in_background(model_spread)
 
 
 def _front(problem, options, points, json_path: Path, plot_path, quiet: bool, optimum) -> float | None:
@@ -310,6 +321,16 @@ def _front(problem, options, points, json_path: Path, plot_path, quiet: bool, op
         print(f"wrote {figure}")
     print()
     return seconds
+
+
+def _in_background(fn, *args, **kwargs):
+    """`fn(*args, **kwargs)` in a thread of its own; returns its `concurrent.futures.Future`."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix=getattr(fn, "__name__", "background"))
+    future = pool.submit(fn, *args, **kwargs)
+    pool.shutdown(wait=False)           # its one thread ends with the task
+    return future
 
 
 def _import_in_background(module: str) -> None:

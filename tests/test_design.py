@@ -469,6 +469,51 @@ def test_model_spread_reads_the_problems_own_row_from_the_optimum():
     assert fwd.model_spread(problem, result.design, evaluated=fake)[1] == reused[1]             # only the first
 
 
+def test_the_spreads_kernels_compile_in_a_process_of_their_own(tmp_path, monkeypatch):
+    """`fwd.start_model_spread_process` (a cold size_wheel.py): another process compiles the spread's
+    kernels into an empty store with this process's settings; this process then loads their
+    executables (no entry read, no trace) and gets the same rows, bit for bit, as with its own
+    kernels. With the kernels stored, or the store off, no process starts."""
+    from flexwheel_jax import kernel_store
+
+    problem = fwd.load_problem(MAIN_PROBLEM)
+    result = solved(str(MAIN_PROBLEM))
+    expected = fwd.model_spread(problem, result.design, evaluated=result.per_slip)    # the run's own kernels
+    previous = kernel_store.directory()
+    kernel_store.enable(tmp_path / "exported")
+    monkeypatch.setattr(sys.modules["flexwheel_jax.traction"], "_TRACTION_MAPS", {})    # no kernel in memory
+    try:
+        assert not fwd.model_spread_stored(problem, evaluated=True)
+        process = fwd.start_model_spread_process(problem, evaluated=True)
+        assert process is not None
+        monkeypatch.setattr(kernel_store, "_read", lambda path: pytest.fail("an entry was read, not an executable"))
+        monkeypatch.setattr(kernel_store.StoredJit, "_flat", lambda *a: pytest.fail("a kernel was traced"))
+        assert fwd.wait_for_model_spread_process(process, problem, evaluated=True) == 0
+        rows = fwd.model_spread(problem, result.design, evaluated=result.per_slip)
+        assert fwd.model_spread_stored(problem, evaluated=True)
+        assert not fwd.model_spread_stored(problem)            # the problem's own model's kernel was not asked for
+        assert fwd.start_model_spread_process(problem, evaluated=True) is None
+        kernel_store.disable()
+        assert fwd.start_model_spread_process(problem, evaluated=True) is None
+    finally:
+        kernel_store.enable(previous) if previous is not None else kernel_store.disable()
+    assert rows == expected
+
+
+def test_a_failed_spread_process_leaves_the_spread_to_this_process():
+    """size_wheel.py's spread waits for the spread's process (`fwd.wait_for_model_spread_process`);
+    when that process failed (here one that exits with status 3 at once, storing nothing), the
+    kernels load or compile in this process: the same rows."""
+    script = load_script(SCRIPT, "size_wheel_spread")
+    problem = fwd.load_problem(MAIN_PROBLEM)
+    result = solved(str(MAIN_PROBLEM))
+    failed = subprocess.Popen([sys.executable, "-c", "raise SystemExit(3)"])
+    loads = script._in_background(fwd.wait_for_model_spread_process, failed, problem, evaluated=True)
+    rows = script._spread_in_background(problem, result, loads).result(timeout=600)
+    assert loads.result() == 3
+    assert rows == fwd.model_spread(problem, result.design, evaluated=result.per_slip)
+
+
 def test_size_wheel_script_bad_file(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text(BASE.replace("wheel_mass = 30.0", "mass = 30.0"))

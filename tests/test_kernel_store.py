@@ -76,6 +76,28 @@ def test_a_new_process_loads_the_compiled_executable_without_the_entry(store, mo
     assert float(again["total"]) == pytest.approx(3.5 + salt, rel=1e-15)
 
 
+def test_stored_says_whether_a_call_would_load_a_stored_executable(store):
+    """`StoredJit.stored(*args)`: True once an executable of the arguments' signature is on disk (for
+    any values, and for a new StoredJit of the same name: the next process), False before, for
+    another signature, with the store off, for store=False and under a trace."""
+    x = jnp.linspace(0.0, 1.0, 6)
+    fn, _ = _fresh([])
+    first = kernel_store.StoredJit(fn, "pair")
+    assert not first.stored(Pair(jnp.asarray(2.0)), x)
+    first(Pair(jnp.asarray(2.0)), x)
+    kernel_store.flush()
+    assert first.stored(Pair(jnp.asarray(5.0)), x)
+    assert kernel_store.StoredJit(_fresh([])[0], "pair").stored(Pair(jnp.asarray(2.0)), x)
+    assert not first.stored(Pair(jnp.asarray(2.0)), x[:3])
+    assert not first.stored(Pair(jnp.asarray(2.0), power=3), x)
+    assert not kernel_store.StoredJit(fn, "pair", store=False).stored(Pair(jnp.asarray(2.0)), x)
+    seen = []
+    jax.jit(lambda s: seen.append(first.stored(Pair(s), x)) or s)(jnp.asarray(1.0))
+    assert seen == [False]
+    kernel_store.disable()
+    assert not first.stored(Pair(jnp.asarray(2.0)), x)
+
+
 def test_an_executable_that_cannot_be_loaded_falls_back_to_the_entry(store):
     fn, _ = _fresh([])
     kernel_store.StoredJit(fn, "pair")(Pair(jnp.asarray(3.0)), jnp.ones(4))

@@ -9,15 +9,25 @@ drawbar pull, sinkage and torque, so a designer sees the spread before trusting 
 
 from __future__ import annotations
 
-from typing import Mapping, Sequence
+import os
+import pickle
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Mapping, Optional, Sequence
 
+import jax
 import numpy as np
 
+from .. import kernel_store
+from ..cache import enable_compilation_cache, fast_compile_options_applied, use_fast_compile_options
 from ..model import Model
-from ..traction import prefetch_traction, traction
+from ..traction import prefetch_traction, traction, traction_stored
 from .problem import Problem
 
-__all__ = ["SPREAD_MODELS", "model_spread", "prefetch_model_spread", "spread_table"]
+__all__ = ["SPREAD_MODELS", "compile_model_spread", "model_spread", "model_spread_stored", "prefetch_model_spread",
+           "spread_table", "start_model_spread_process", "wait_for_model_spread_process"]
 
 #: The families a design is re-evaluated under, by label.
 SPREAD_MODELS: dict[str, Model] = {
@@ -77,6 +87,106 @@ def prefetch_model_spread(problem: Problem, models: dict[str, Model] | None = No
     slips = np.asarray(problem.slips, float)
     for _, model in _rows(problem, models)[1 if evaluated else 0:]:
         prefetch_traction(problem.wheel, problem.soil, problem.load, slips, model=model)
+
+
+def model_spread_stored(problem: Problem, models: dict[str, Model] | None = None,
+                        evaluated: bool = False) -> bool:
+    """Whether every kernel `model_spread(problem, ...)` will run (with `evaluated`: all but the
+    problem's own model's) would load from the kernel store (`fw.traction_stored`) rather than
+    trace and compile. False when the store is off."""
+    slips = np.asarray(problem.slips, float)
+    return all(traction_stored(problem.wheel, problem.soil, problem.load, slips, model=model)
+               for _, model in _rows(problem, models)[1 if evaluated else 0:])
+
+
+def compile_model_spread(problem: Problem, models: dict[str, Model] | None = None,
+                         evaluated: bool = False) -> None:
+    """Compile the kernels `model_spread(problem, ...)` will run (with `evaluated`: all but the
+    problem's own model's), one after the other in this process, so that with the kernel store on
+    they are stored for later processes. Their values are not kept."""
+    slips = np.asarray(problem.slips, float)
+    for _, model in _rows(problem, models)[1 if evaluated else 0:]:
+        traction(problem.wheel, problem.soil, problem.load, slips, model=model, check=False)
+
+
+def start_model_spread_process(problem: Problem, models: dict[str, Model] | None = None,
+                               evaluated: bool = False) -> Optional[subprocess.Popen]:
+    """Start another Python process that compiles the model-form spread's kernels into the kernel
+    store (`compile_model_spread`), with this process's compile settings (float64, dtype
+    promotion, compile options, cache directory), and return it; None when the kernel store is
+    off or already holds them (`model_spread_stored`), and on a machine with one core (where the
+    two processes would take turns on it).
+
+    A cold `optimize/size_wheel.py` runs it beside its optimiser kernel's trace and compilation:
+    tracing holds a process's GIL, so the spread's four traction kernels (about 6 s of CPU, 3 s
+    of it tracing and lowering) would otherwise take turns with the optimiser's in one
+    interpreter. `wait_for_model_spread_process` waits for it while loading the kernels it has
+    stored. A process that fails leaves the store as it was: the kernels are then compiled in
+    this process. Its output is discarded.
+    """
+    directory = kernel_store.directory()
+    if directory is None or _cores() < 2 or model_spread_stored(problem, models, evaluated):
+        return None
+    settings = dict(problem=problem, models=models, evaluated=evaluated, x64=bool(jax.config.jax_enable_x64),
+                    promotion=str(jax.config.jax_numpy_dtype_promotion), fast=fast_compile_options_applied())
+    package_parent = str(Path(__file__).resolve().parents[2])
+    env = dict(os.environ, FLEXWHEEL_CACHE_DIR=str(directory.parent),
+               PYTHONPATH=os.pathsep.join(filter(None, [package_parent, os.environ.get("PYTHONPATH")])))
+    child = subprocess.Popen([sys.executable, "-c", "from flexwheel_jax.design.spread import _compile_from_stdin; "
+                              "_compile_from_stdin()"], stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
+                             stderr=subprocess.DEVNULL, env=env)
+    try:
+        child.stdin.write(pickle.dumps(settings))
+        child.stdin.close()
+    except OSError:                     # the process has already ended
+        pass
+    return child
+
+
+def wait_for_model_spread_process(process: subprocess.Popen, problem: Problem,
+                                  models: dict[str, Model] | None = None, evaluated: bool = False,
+                                  poll_seconds: float = 0.05) -> int:
+    """Wait for a `start_model_spread_process` process to end, loading each kernel it has stored
+    meanwhile in the background (`prefetch_traction`, as soon as `fw.traction_stored` sees it) and
+    the rest when it ends (exported and compiled here if the process failed); returns the
+    process's exit status. Then `model_spread` runs on loaded kernels.
+
+    Args:
+        process: the process; problem, models, evaluated: as given to `start_model_spread_process`.
+        poll_seconds: how often the store is looked at (s).
+    """
+    slips = np.asarray(problem.slips, float)
+    waiting = [model for _, model in _rows(problem, models)[1 if evaluated else 0:]]
+    while waiting and process.poll() is None:
+        stored = [m for m in waiting if traction_stored(problem.wheel, problem.soil, problem.load, slips, model=m)]
+        for model in stored:
+            prefetch_traction(problem.wheel, problem.soil, problem.load, slips, model=model)
+        waiting = [m for m in waiting if m not in stored]
+        time.sleep(poll_seconds)
+    status = process.wait()
+    for model in waiting:
+        prefetch_traction(problem.wheel, problem.soil, problem.load, slips, model=model)
+    return status
+
+
+def _cores() -> int:
+    """The cores this process may run on."""
+    affinity = getattr(os, "sched_getaffinity", None)
+    return len(affinity(0)) if affinity is not None else (os.cpu_count() or 1)
+
+
+def _compile_from_stdin() -> None:
+    """The process of `start_model_spread_process`: its settings from stdin (a pickle), JAX set up
+    as in the process that started it, then `compile_model_spread`; the process's exit waits for
+    the executables' writes."""
+    settings = pickle.load(sys.stdin.buffer)
+    if settings["fast"]:
+        use_fast_compile_options()      # before the first computation, as the starting process did
+    jax.config.update("jax_enable_x64", settings["x64"])
+    jax.config.update("jax_numpy_dtype_promotion", settings["promotion"])
+    enable_compilation_cache()
+    compile_model_spread(settings["problem"], settings["models"], settings["evaluated"])
+    kernel_store.flush()
 
 
 def _rows(problem: Problem, models: dict[str, Model] | None) -> list[tuple[str, Model]]:
