@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import pickle
 import subprocess
 import sys
 from functools import lru_cache
@@ -498,6 +499,53 @@ def test_the_spreads_kernels_compile_in_a_process_of_their_own(tmp_path, monkeyp
     finally:
         kernel_store.enable(previous) if previous is not None else kernel_store.disable()
     assert rows == expected
+
+
+def test_the_spread_process_gets_only_what_its_kernels_need(tmp_path, monkeypatch):
+    """The process is given the wheel, soil, load, slips and models (so a problem whose mass model
+    is a local function, which does not pickle, still gets one) with this process's settings; when
+    no process can be started there is none (the kernels then compile here)."""
+    from flexwheel_jax import kernel_store
+
+    spread = sys.modules["flexwheel_jax.design.spread"]
+
+    def user_mass(diameter, width, lam):
+        return 2.0 + 40.0 * diameter * width
+
+    problem = fwd.load_problem(MAIN_PROBLEM).replace(mass_model=user_mass)
+    given = []
+
+    class Recorded:
+        def __init__(self, command, stdin, stdout, stderr, env):
+            self.stdin, self.env = self, env
+
+        def write(self, payload):
+            given.append(pickle.loads(payload))
+
+        def close(self):
+            pass
+
+    previous = kernel_store.directory()
+    kernel_store.enable(tmp_path / "exported")
+    monkeypatch.setattr(sys.modules["flexwheel_jax.traction"], "_TRACTION_MAPS", {})
+    try:
+        monkeypatch.setattr(spread.subprocess, "Popen", Recorded)
+        process = fwd.start_model_spread_process(problem, evaluated=True)
+        (settings,) = given
+        assert process.env["FLEXWHEEL_CACHE_DIR"] == str(tmp_path)
+        assert settings["x64"] is True and settings["promotion"] == str(jax.config.jax_numpy_dtype_promotion)
+        kernels = settings["kernels"]
+        assert kernels["wheel"] == problem.wheel and kernels["soil"] == problem.soil and kernels["load"] == problem.load
+        np.testing.assert_array_equal(kernels["slips"], problem.slips)
+        assert kernels["models"] == [m for m in fwd.SPREAD_MODELS.values() if m != problem.model]
+
+        def no_interpreter(*args, **kwargs):
+            raise OSError("no interpreter")
+
+        monkeypatch.setattr(spread.subprocess, "Popen", no_interpreter)
+        assert fwd.start_model_spread_process(problem, evaluated=True) is None
+    finally:
+        kernel_store.enable(previous) if previous is not None else kernel_store.disable()
 
 
 def test_a_failed_spread_process_leaves_the_spread_to_this_process():

@@ -104,9 +104,13 @@ def compile_model_spread(problem: Problem, models: dict[str, Model] | None = Non
     """Compile the kernels `model_spread(problem, ...)` will run (with `evaluated`: all but the
     problem's own model's), one after the other in this process, so that with the kernel store on
     they are stored for later processes. Their values are not kept."""
-    slips = np.asarray(problem.slips, float)
-    for _, model in _rows(problem, models)[1 if evaluated else 0:]:
-        traction(problem.wheel, problem.soil, problem.load, slips, model=model, check=False)
+    _compile_tractions(problem.wheel, problem.soil, problem.load, np.asarray(problem.slips, float),
+                       [model for _, model in _rows(problem, models)[1 if evaluated else 0:]])
+
+
+def _compile_tractions(wheel, soil, load, slips, models) -> None:
+    for model in models:
+        traction(wheel, soil, load, slips, model=model, check=False)
 
 
 def start_model_spread_process(problem: Problem, models: dict[str, Model] | None = None,
@@ -114,8 +118,8 @@ def start_model_spread_process(problem: Problem, models: dict[str, Model] | None
     """Start another Python process that compiles the model-form spread's kernels into the kernel
     store (`compile_model_spread`), with this process's compile settings (float64, dtype
     promotion, compile options, cache directory), and return it; None when the kernel store is
-    off or already holds them (`model_spread_stored`), and on a machine with one core (where the
-    two processes would take turns on it).
+    off or already holds them (`model_spread_stored`), on a machine with one core (where the two
+    processes would take turns on it) and when no process can be started.
 
     A cold `optimize/size_wheel.py` runs it beside its optimiser kernel's trace and compilation:
     tracing holds a process's GIL, so the spread's four traction kernels (about 6 s of CPU, 3 s
@@ -127,16 +131,26 @@ def start_model_spread_process(problem: Problem, models: dict[str, Model] | None
     directory = kernel_store.directory()
     if directory is None or _cores() < 2 or model_spread_stored(problem, models, evaluated):
         return None
-    settings = dict(problem=problem, models=models, evaluated=evaluated, x64=bool(jax.config.jax_enable_x64),
-                    promotion=str(jax.config.jax_numpy_dtype_promotion), fast=fast_compile_options_applied())
+    # What the kernels depend on, not the problem (whose mass model may be a function that does not pickle).
+    kernels = dict(wheel=problem.wheel, soil=problem.soil, load=problem.load, slips=np.asarray(problem.slips, float),
+                   models=[model for _, model in _rows(problem, models)[1 if evaluated else 0:]])
+    try:
+        payload = pickle.dumps(dict(kernels=kernels, x64=bool(jax.config.jax_enable_x64),
+                                    promotion=str(jax.config.jax_numpy_dtype_promotion),
+                                    fast=fast_compile_options_applied()))
+    except Exception:                   # a wheel, soil or model that does not pickle: compile here
+        return None
     package_parent = str(Path(__file__).resolve().parents[2])
     env = dict(os.environ, FLEXWHEEL_CACHE_DIR=str(directory.parent),
                PYTHONPATH=os.pathsep.join(filter(None, [package_parent, os.environ.get("PYTHONPATH")])))
-    child = subprocess.Popen([sys.executable, "-c", "from flexwheel_jax.design.spread import _compile_from_stdin; "
-                              "_compile_from_stdin()"], stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
-                             stderr=subprocess.DEVNULL, env=env)
     try:
-        child.stdin.write(pickle.dumps(settings))
+        child = subprocess.Popen([sys.executable, "-c", "from flexwheel_jax.design.spread import "
+                                  "_compile_from_stdin; _compile_from_stdin()"], stdin=subprocess.PIPE,
+                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+    except OSError:                     # no interpreter to start (an embedded Python): compile here
+        return None
+    try:
+        child.stdin.write(payload)
         child.stdin.close()
     except OSError:                     # the process has already ended
         pass
@@ -177,15 +191,15 @@ def _cores() -> int:
 
 def _compile_from_stdin() -> None:
     """The process of `start_model_spread_process`: its settings from stdin (a pickle), JAX set up
-    as in the process that started it, then `compile_model_spread`; the process's exit waits for
-    the executables' writes."""
+    as in the process that started it, then the spread's `fw.traction` calls (`compile_model_spread`)
+    and the executables' writes."""
     settings = pickle.load(sys.stdin.buffer)
     if settings["fast"]:
         use_fast_compile_options()      # before the first computation, as the starting process did
     jax.config.update("jax_enable_x64", settings["x64"])
     jax.config.update("jax_numpy_dtype_promotion", settings["promotion"])
     enable_compilation_cache()
-    compile_model_spread(settings["problem"], settings["models"], settings["evaluated"])
+    _compile_tractions(**settings["kernels"])
     kernel_store.flush()
 
 
