@@ -206,6 +206,7 @@ def test_under_a_trace_it_is_the_plain_jit_and_differentiates(store, monkeypatch
 def test_an_unreadable_entry_is_exported_again(store):
     stored = kernel_store.StoredJit(_counting([]), "pair")
     stored(Pair(jnp.asarray(3.0)), jnp.ones(3))
+    kernel_store.flush()        # the executable is written in the background: wait for it before removing it
     (entry,) = store.glob("*.exported")
     for executable in store.glob("*.executable"):       # as on a machine that has not compiled it
         executable.unlink()
