@@ -562,6 +562,58 @@ def test_a_failed_spread_process_leaves_the_spread_to_this_process():
     assert rows == fwd.model_spread(problem, result.design, evaluated=result.per_slip)
 
 
+BAD_OPTIONS = {
+    "starts": (0, "Options.starts = 0 is outside [1, inf)"),
+    "kkt_tolerance": (-1e-6, "Options.kkt_tolerance = -1e-06 is outside (0, inf)"),
+    "feasibility_tolerance": (math.nan, "Options.feasibility_tolerance = nan is outside (0, inf)"),
+    "report_feasibility_tolerance": (math.inf, "Options.report_feasibility_tolerance = inf is outside (0, inf)"),
+    "max_outer": (2.5, "Options.max_outer = 2.5 must be an integer"),
+    "max_inner": (0, "Options.max_inner = 0 is outside [1, inf)"),
+    "gradient_tolerance": (-1.0, "Options.gradient_tolerance = -1.0 is outside [0, inf)"),
+    "penalty_initial": (0.0, "Options.penalty_initial = 0.0 is outside (0, inf)"),
+    "penalty_growth": (0.5, "Options.penalty_growth = 0.5 is outside [1, inf)"),
+    "penalty_max": (10.0, "Options.penalty_max = 10.0 is below Options.penalty_initial = 100.0"),
+    "memory_size": (True, "Options.memory_size = True must be an integer"),
+    "nodes": (1, "Options.nodes = 1 is outside [2, inf)"),
+    "seed": (-1, "Options.seed = -1 is outside [0, inf)"),
+    "lanes": ("8", "Options.lanes = '8' must be an integer"),
+    "verify": (1, "Options.verify = 1 must be True or False"),
+}
+
+
+@pytest.mark.parametrize("field", sorted(BAD_OPTIONS))
+def test_bad_options_name_the_field_its_value_and_the_range(field):
+    value, message = BAD_OPTIONS[field]
+    with pytest.raises(ValueError) as error:
+        fwd.Options(**{field: value})
+    assert message in str(error.value)
+    with pytest.raises(ValueError):
+        OPTIONS.replace(**{field: value})                     # replace checks too
+
+
+def test_edge_options_are_accepted():
+    options = fwd.Options(gradient_tolerance=0.0, active_tolerance=0.0, penalty_growth=1.0, penalty_max=math.inf,
+                          lanes=0, seed=0, starts=np.int64(3), kkt_tolerance=np.float32(1e-5))
+    assert options.starts == 3 and options.penalty_max == math.inf
+
+
+def test_the_penalty_grows_where_the_limits_excess_falls_slowly_up_to_its_cap():
+    """`penalty_growth` and `penalty_max`: rho x growth on the active lanes whose limit excess fell by
+    less than 4x, capped at penalty_max; a lane whose excess fell faster, or that is not active,
+    keeps its rho; a growth of 1 keeps every rho."""
+    from flexwheel_jax.design.optimizer import _grown_penalty
+
+    rho = np.array([100.0, 100.0, 100.0, 3e7, 100.0])
+    active = np.array([True, True, False, True, True])
+    excess = np.array([0.5, 0.2, 0.5, 0.5, 0.0])
+    previous = np.array([1.0, 1.0, 1.0, 1.0, 0.0])
+    options = fwd.Options(penalty_growth=10.0, penalty_max=1e8)
+    np.testing.assert_array_equal(_grown_penalty(rho, active, excess, previous, options),
+                                  [1000.0, 100.0, 100.0, 1e8, 100.0])
+    np.testing.assert_array_equal(_grown_penalty(rho, active, excess, previous, options.replace(penalty_growth=1.0)),
+                                  rho)
+
+
 def test_size_wheel_script_bad_file(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text(BASE.replace("wheel_mass = 30.0", "mass = 30.0"))

@@ -101,6 +101,11 @@ class Options:
             with the same width share one compiled kernel (a Pareto front's extremes and its lanes).
         verify: for a robust problem, verify the optimum and the nominal optimum on fresh samples
             after the solve (`design.verification`; it adds the nominal problem's solve).
+
+    Every field is checked when the options are made (and by `replace`): a `ValueError` names the
+    field, its value and the valid range (counts are integers >= 1, seed and lanes >= 0,
+    tolerances > 0, gradient and activity tolerances >= 0, penalty_growth >= 1, penalty_max >=
+    penalty_initial, nodes >= 2).
     """
 
     starts: int = 8
@@ -121,8 +126,44 @@ class Options:
     lanes: int = 0
     verify: bool = True
 
+    def __post_init__(self):
+        for name, (kind, low, high, closed) in _OPTION_RANGES.items():
+            _check_option(name, getattr(self, name), kind, low, high, closed)
+        if self.penalty_max < self.penalty_initial:
+            raise ValueError(f"Options.penalty_max = {self.penalty_max!r} is below Options.penalty_initial = "
+                             f"{self.penalty_initial!r}: the penalty starts at penalty_initial and grows up to penalty_max")
+
     def replace(self, **changes) -> "Options":
         return dataclasses.replace(self, **changes)
+
+
+#: Valid values of each `Options` field: (kind, lower, upper, lower bound included).
+_OPTION_RANGES = {
+    "starts": (int, 1, math.inf, True), "kkt_tolerance": (float, 0.0, math.inf, False),
+    "feasibility_tolerance": (float, 0.0, math.inf, False), "report_feasibility_tolerance": (float, 0.0, math.inf, False),
+    "max_outer": (int, 1, math.inf, True), "max_inner": (int, 1, math.inf, True),
+    "gradient_tolerance": (float, 0.0, math.inf, True), "inner_tolerance_initial": (float, 0.0, math.inf, False),
+    "penalty_initial": (float, 0.0, math.inf, False), "penalty_growth": (float, 1.0, math.inf, True),
+    "penalty_max": (float, 0.0, math.inf, False), "memory_size": (int, 1, math.inf, True),
+    "active_tolerance": (float, 0.0, math.inf, True), "nodes": (int, 2, math.inf, True),
+    "seed": (int, 0, math.inf, True), "lanes": (int, 0, math.inf, True), "verify": (bool, None, None, True),
+}
+
+
+def _check_option(name: str, value, kind, low, high, closed: bool) -> None:
+    """Raise `ValueError` naming the `Options` field, its value and the valid range (or type). Every
+    range's upper end is open (a tolerance or a count of inf is not a setting) except penalty_max's."""
+    if kind is bool:
+        if not isinstance(value, (bool, np.bool_)):
+            raise ValueError(f"Options.{name} = {value!r} must be True or False")
+        return
+    number = (int, np.integer) if kind is int else (int, float, np.integer, np.floating)
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, number):
+        raise ValueError(f"Options.{name} = {value!r} must be {'an integer' if kind is int else 'a number'}")
+    top_closed = name == "penalty_max"
+    if not ((value >= low if closed else value > low) and (value <= high if top_closed else value < high)):
+        raise ValueError(f"Options.{name} = {value!r} is outside {'[' if closed else '('}{low:g}, {high:g}"
+                         f"{']' if top_closed else ')'}")
 
 
 # ----------------------------------------------------------------------------- start points
@@ -660,8 +701,6 @@ def _optimize_problem(problem: Problem, options: Optional[Options], progress, la
     """`optimize`, its progress bar labelled `label` (a Pareto front's extremes say which one they are).
     `stacklevel`: the float32 warning's, counted from here to the user's call (3: through `optimize`)."""
     options = options or Options()
-    if options.starts < 1:
-        raise ValueError(f"Options.starts = {options.starts} must be >= 1")
     if jnp.result_type(float) != jnp.float64:
         warnings.warn("flexwheel_jax.design runs in float32 (jax_enable_x64 is off): the KKT and "
                       "feasibility tolerances are loosened to 1e-3 / 1e-4 (enable float64 for 1e-6 / 1e-7)",
@@ -796,9 +835,17 @@ def _outer_update(state, mu, rho, active, previous_excess, kkt, runner, options)
     converged = (state.valid & (kkt["stationarity"] <= options.kkt_tolerance)
                  & (excess <= options.feasibility_tolerance)
                  & (kkt["complementarity"] <= options.kkt_tolerance) & runner.real)
-    slow = excess > 0.25 * previous_excess
-    rho = np.where(active & slow, np.minimum(rho * options.penalty_growth, options.penalty_max), rho)
+    rho = _grown_penalty(rho, active, excess, previous_excess, options)
     return mu, rho, kkt, converged, np.where(active, excess, previous_excess)
+
+
+def _grown_penalty(rho, active, excess, previous_excess, options: Options):
+    """The penalty after an outer iteration: rho x `penalty_growth`, at most `penalty_max`, on the
+    `active` lanes whose limits' excess fell by less than 4x since the previous iteration; the other
+    lanes keep theirs (the usual augmented-Lagrangian schedule: Nocedal & Wright, Numerical
+    Optimization, 2nd ed., section 17.4)."""
+    slow = excess > 0.25 * previous_excess
+    return np.where(active & slow, np.minimum(rho * options.penalty_growth, options.penalty_max), rho)
 
 
 def _tractions_per_evaluation(problem: Problem) -> int:
