@@ -472,11 +472,10 @@ def prefetch_traction(wheel: Wheel, soil: Soil, load: ArrayLike, slip: ArrayLike
     A warm `flexwheel predict` (four model families) loads its kernels 0.3-0.5 s sooner
     (docs/performance.md, "Warm runs").
     """
-    model = as_model(model)
-    args = (wheel, soil, load, slip, model)
-    batch = _small_batch(args) if is_concrete(*args) else None
-    if batch is not None:
-        _small_batch_kernel(nodes, batch[0]).prefetch(*batch[0])
+    call = _small_batch_call(wheel, soil, load, slip, model, nodes)
+    if call is not None:
+        kernel, batch = call
+        kernel.prefetch(*batch)
 
 
 def traction_stored(wheel: Wheel, soil: Soil, load: ArrayLike, slip: ArrayLike, *,
@@ -489,10 +488,17 @@ def traction_stored(wheel: Wheel, soil: Soil, load: ArrayLike, slip: ArrayLike, 
     choices). Returns False when the kernel store is off and for calls of more than `SMALL_BATCH`
     points (not stored).
     """
-    model = as_model(model)
-    args = (wheel, soil, load, slip, model)
+    call = _small_batch_call(wheel, soil, load, slip, model, nodes)
+    return call is not None and call[0].stored(*call[1])
+
+
+def _small_batch_call(wheel, soil, load, slip, model, nodes):
+    """(kernel, padded arguments) of an eager `traction` call of these arguments, or None for
+    traced arguments and calls of more than `SMALL_BATCH` points (`prefetch_traction`,
+    `traction_stored`)."""
+    args = (wheel, soil, load, slip, as_model(model))
     batch = _small_batch(args) if is_concrete(*args) else None
-    return batch is not None and _small_batch_kernel(nodes, batch[0]).stored(*batch[0])
+    return None if batch is None else (_small_batch_kernel(nodes, batch[0]), batch[0])
 
 
 def traction(wheel: Wheel, soil: Soil, load: ArrayLike, slip: ArrayLike, *,

@@ -534,10 +534,10 @@ def test_the_spread_process_gets_only_what_its_kernels_need(tmp_path, monkeypatc
         (settings,) = given
         assert process.env["FLEXWHEEL_CACHE_DIR"] == str(tmp_path)
         assert settings["x64"] is True and settings["promotion"] == str(jax.config.jax_numpy_dtype_promotion)
-        kernels = settings["kernels"]
-        assert kernels["wheel"] == problem.wheel and kernels["soil"] == problem.soil and kernels["load"] == problem.load
-        np.testing.assert_array_equal(kernels["slips"], problem.slips)
-        assert kernels["models"] == [m for m in fwd.SPREAD_MODELS.values() if m != problem.model]
+        wheel, soil, load, slips = settings["arguments"]
+        assert wheel == problem.wheel and soil == problem.soil and load == problem.load
+        np.testing.assert_array_equal(slips, problem.slips)
+        assert settings["models"] == [m for m in fwd.SPREAD_MODELS.values() if m != problem.model]
 
         def no_interpreter(*args, **kwargs):
             raise OSError("no interpreter")

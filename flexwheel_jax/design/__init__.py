@@ -26,8 +26,8 @@ from .problem import (CHANCE_LIMITS, DISPLAY_UNITS, MISSION_CHANCE_LIMITS, LIMIT
 from .uncertainty import Uncertainty, draw_samples, read_uncertainty, verification_samples
 from .verification import nominal_problem, sample_outputs, verify
 from .report import DesignResult
-from .spread import (SPREAD_MODELS, compile_model_spread, model_spread, model_spread_stored, prefetch_model_spread,
-                     spread_table, start_model_spread_process, wait_for_model_spread_process)
+from .spread import (SPREAD_MODELS, model_spread, model_spread_stored, prefetch_model_spread, spread_table,
+                     start_model_spread_process, wait_for_model_spread_process)
 
 __all__ = [
     "CHANCE_LIMITS",
@@ -68,7 +68,6 @@ __all__ = [
     "evaluate_designs",
     "evaluate_values",
     "load_problem",
-    "compile_model_spread",
     "model_spread",
     "model_spread_stored",
     "prefetch_model_spread",

@@ -20,8 +20,8 @@ solved by L-BFGS (`optax.scale_by_lbfgs` directions, Armijo backtracking with sa
 quadratic interpolation, memory reset when a pair has no positive curvature; exactly one model
 evaluation per loop step, with the Jacobian of f and g from forward-mode differentiation
 through `fw.traction_point`, i.e. implicitly through the sinkage solves). After each inner
-solve mu_j <- max(0, mu_j + rho g_j); rho starts at 100 (`Options.penalty_initial`) and grows tenfold when the largest violation did
-not shrink by 4. Inner solves are inexact at first (gradient tolerance 1e-4, tightened
+solve mu_j <- max(0, mu_j + rho g_j); rho starts at 100 (`Options.penalty_initial`) and grows
+tenfold when the largest violation did not shrink by 4. Inner solves are inexact at first (gradient tolerance 1e-4, tightened
 tenfold per outer iteration down to `gradient_tolerance`). Invalid designs (model status != 0) get Phi = 1e3 + |z - 1/2|^2, so a
 line search never accepts them and no NaN enters the iteration.
 
@@ -127,32 +127,33 @@ class Options:
     verify: bool = True
 
     def __post_init__(self):
-        for name, (kind, low, high, closed) in _OPTION_RANGES.items():
-            _check_option(name, getattr(self, name), kind, low, high, closed)
+        for name, (kind, low, high, ends) in _OPTION_RANGES.items():
+            _check_option(name, getattr(self, name), kind, low, high, ends)
         if self.penalty_max < self.penalty_initial:
             raise ValueError(f"Options.penalty_max = {self.penalty_max!r} is below Options.penalty_initial = "
-                             f"{self.penalty_initial!r}: the penalty starts at penalty_initial and grows up to penalty_max")
+                             f"{self.penalty_initial!r}: the penalty starts at penalty_initial and grows up to "
+                             "penalty_max")
 
     def replace(self, **changes) -> "Options":
         return dataclasses.replace(self, **changes)
 
 
-#: Valid values of each `Options` field: (kind, lower, upper, lower bound included).
+#: Valid values of each `Options` field: (kind, lower, upper, ends), the ends "[" / "(" and "]" / ")"
+#: for an end included or not. A tolerance or a count of inf is not a setting; a penalty cap of inf is.
 _OPTION_RANGES = {
-    "starts": (int, 1, math.inf, True), "kkt_tolerance": (float, 0.0, math.inf, False),
-    "feasibility_tolerance": (float, 0.0, math.inf, False), "report_feasibility_tolerance": (float, 0.0, math.inf, False),
-    "max_outer": (int, 1, math.inf, True), "max_inner": (int, 1, math.inf, True),
-    "gradient_tolerance": (float, 0.0, math.inf, True), "inner_tolerance_initial": (float, 0.0, math.inf, False),
-    "penalty_initial": (float, 0.0, math.inf, False), "penalty_growth": (float, 1.0, math.inf, True),
-    "penalty_max": (float, 0.0, math.inf, False), "memory_size": (int, 1, math.inf, True),
-    "active_tolerance": (float, 0.0, math.inf, True), "nodes": (int, 2, math.inf, True),
-    "seed": (int, 0, math.inf, True), "lanes": (int, 0, math.inf, True), "verify": (bool, None, None, True),
+    "starts": (int, 1, math.inf, "[)"), "kkt_tolerance": (float, 0.0, math.inf, "()"),
+    "feasibility_tolerance": (float, 0.0, math.inf, "()"), "report_feasibility_tolerance": (float, 0.0, math.inf, "()"),
+    "max_outer": (int, 1, math.inf, "[)"), "max_inner": (int, 1, math.inf, "[)"),
+    "gradient_tolerance": (float, 0.0, math.inf, "[)"), "inner_tolerance_initial": (float, 0.0, math.inf, "()"),
+    "penalty_initial": (float, 0.0, math.inf, "()"), "penalty_growth": (float, 1.0, math.inf, "[)"),
+    "penalty_max": (float, 0.0, math.inf, "(]"), "memory_size": (int, 1, math.inf, "[)"),
+    "active_tolerance": (float, 0.0, math.inf, "[)"), "nodes": (int, 2, math.inf, "[)"),
+    "seed": (int, 0, math.inf, "[)"), "lanes": (int, 0, math.inf, "[)"), "verify": (bool, None, None, ""),
 }
 
 
-def _check_option(name: str, value, kind, low, high, closed: bool) -> None:
-    """Raise `ValueError` naming the `Options` field, its value and the valid range (or type). Every
-    range's upper end is open (a tolerance or a count of inf is not a setting) except penalty_max's."""
+def _check_option(name: str, value, kind, low, high, ends: str) -> None:
+    """Raise `ValueError` naming the `Options` field, its value and the valid range (or type)."""
     if kind is bool:
         if not isinstance(value, (bool, np.bool_)):
             raise ValueError(f"Options.{name} = {value!r} must be True or False")
@@ -160,10 +161,10 @@ def _check_option(name: str, value, kind, low, high, closed: bool) -> None:
     number = (int, np.integer) if kind is int else (int, float, np.integer, np.floating)
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, number):
         raise ValueError(f"Options.{name} = {value!r} must be {'an integer' if kind is int else 'a number'}")
-    top_closed = name == "penalty_max"
-    if not ((value >= low if closed else value > low) and (value <= high if top_closed else value < high)):
-        raise ValueError(f"Options.{name} = {value!r} is outside {'[' if closed else '('}{low:g}, {high:g}"
-                         f"{']' if top_closed else ')'}")
+    above = value >= low if ends[0] == "[" else value > low
+    below = value <= high if ends[1] == "]" else value < high
+    if not (above and below):
+        raise ValueError(f"Options.{name} = {value!r} is outside {ends[0]}{low:g}, {high:g}{ends[1]}")
 
 
 # ----------------------------------------------------------------------------- start points

@@ -26,8 +26,8 @@ from ..model import Model
 from ..traction import prefetch_traction, traction, traction_stored
 from .problem import Problem
 
-__all__ = ["SPREAD_MODELS", "compile_model_spread", "model_spread", "model_spread_stored", "prefetch_model_spread",
-           "spread_table", "start_model_spread_process", "wait_for_model_spread_process"]
+__all__ = ["SPREAD_MODELS", "model_spread", "model_spread_stored", "prefetch_model_spread", "spread_table",
+           "start_model_spread_process", "wait_for_model_spread_process"]
 
 #: The families a design is re-evaluated under, by label.
 SPREAD_MODELS: dict[str, Model] = {
@@ -84,9 +84,8 @@ def prefetch_model_spread(problem: Problem, models: dict[str, Model] | None = No
     (`prefetch_traction`), so that they load while the optimiser's kernel does; with `evaluated`,
     not the problem's own model's (its row will come from `model_spread(..., evaluated=...)`).
     Nothing happens when the kernel store is off."""
-    slips = np.asarray(problem.slips, float)
-    for _, model in _rows(problem, models)[1 if evaluated else 0:]:
-        prefetch_traction(problem.wheel, problem.soil, problem.load, slips, model=model)
+    for model in _kernel_models(problem, models, evaluated):
+        prefetch_traction(*_kernel_arguments(problem), model=model)
 
 
 def model_spread_stored(problem: Problem, models: dict[str, Model] | None = None,
@@ -94,29 +93,26 @@ def model_spread_stored(problem: Problem, models: dict[str, Model] | None = None
     """Whether every kernel `model_spread(problem, ...)` will run (with `evaluated`: all but the
     problem's own model's) would load from the kernel store (`fw.traction_stored`) rather than
     trace and compile. False when the store is off."""
-    slips = np.asarray(problem.slips, float)
-    return all(traction_stored(problem.wheel, problem.soil, problem.load, slips, model=model)
-               for _, model in _rows(problem, models)[1 if evaluated else 0:])
+    return all(traction_stored(*_kernel_arguments(problem), model=model)
+               for model in _kernel_models(problem, models, evaluated))
 
 
-def compile_model_spread(problem: Problem, models: dict[str, Model] | None = None,
-                         evaluated: bool = False) -> None:
-    """Compile the kernels `model_spread(problem, ...)` will run (with `evaluated`: all but the
-    problem's own model's), one after the other in this process, so that with the kernel store on
-    they are stored for later processes. Their values are not kept."""
-    _compile_tractions(problem.wheel, problem.soil, problem.load, np.asarray(problem.slips, float),
-                       [model for _, model in _rows(problem, models)[1 if evaluated else 0:]])
+def _kernel_models(problem: Problem, models: dict[str, Model] | None, evaluated: bool) -> list[Model]:
+    """The models whose traction kernels `model_spread` runs: every row's, or with `evaluated` all
+    but the problem's own (its row then comes from the optimum's evaluation)."""
+    return [model for _, model in _rows(problem, models)[1 if evaluated else 0:]]
 
 
-def _compile_tractions(wheel, soil, load, slips, models) -> None:
-    for model in models:
-        traction(wheel, soil, load, slips, model=model, check=False)
+def _kernel_arguments(problem: Problem) -> tuple:
+    """(wheel, soil, load, slips) of the spread's `fw.traction` calls, as far as their kernels go: a
+    design changes the wheel's values, not its shapes."""
+    return problem.wheel, problem.soil, problem.load, np.asarray(problem.slips, float)
 
 
 def start_model_spread_process(problem: Problem, models: dict[str, Model] | None = None,
                                evaluated: bool = False) -> Optional[subprocess.Popen]:
     """Start another Python process that compiles the model-form spread's kernels into the kernel
-    store (`compile_model_spread`), with this process's compile settings (float64, dtype
+    store (one `fw.traction` call per model), with this process's compile settings (float64, dtype
     promotion, compile options, cache directory), and return it; None when the kernel store is
     off or already holds them (`model_spread_stored`), on a machine with one core (where the two
     processes would take turns on it) and when no process can be started.
@@ -132,10 +128,10 @@ def start_model_spread_process(problem: Problem, models: dict[str, Model] | None
     if directory is None or _cores() < 2 or model_spread_stored(problem, models, evaluated):
         return None
     # What the kernels depend on, not the problem (whose mass model may be a function that does not pickle).
-    kernels = dict(wheel=problem.wheel, soil=problem.soil, load=problem.load, slips=np.asarray(problem.slips, float),
-                   models=[model for _, model in _rows(problem, models)[1 if evaluated else 0:]])
     try:
-        payload = pickle.dumps(dict(kernels=kernels, x64=bool(jax.config.jax_enable_x64),
+        payload = pickle.dumps(dict(arguments=_kernel_arguments(problem),
+                                    models=_kernel_models(problem, models, evaluated),
+                                    x64=bool(jax.config.jax_enable_x64),
                                     promotion=str(jax.config.jax_numpy_dtype_promotion),
                                     fast=fast_compile_options_applied()))
     except Exception:                   # a wheel, soil or model that does not pickle: compile here
@@ -169,17 +165,17 @@ def wait_for_model_spread_process(process: subprocess.Popen, problem: Problem,
         process: the process; problem, models, evaluated: as given to `start_model_spread_process`.
         poll_seconds: how often the store is looked at (s).
     """
-    slips = np.asarray(problem.slips, float)
-    waiting = [model for _, model in _rows(problem, models)[1 if evaluated else 0:]]
+    arguments = _kernel_arguments(problem)
+    waiting = _kernel_models(problem, models, evaluated)
     while waiting and process.poll() is None:
-        stored = [m for m in waiting if traction_stored(problem.wheel, problem.soil, problem.load, slips, model=m)]
+        stored = [model for model in waiting if traction_stored(*arguments, model=model)]
         for model in stored:
-            prefetch_traction(problem.wheel, problem.soil, problem.load, slips, model=model)
-        waiting = [m for m in waiting if m not in stored]
+            prefetch_traction(*arguments, model=model)
+        waiting = [model for model in waiting if model not in stored]
         time.sleep(poll_seconds)
     status = process.wait()
     for model in waiting:
-        prefetch_traction(problem.wheel, problem.soil, problem.load, slips, model=model)
+        prefetch_traction(*arguments, model=model)
     return status
 
 
@@ -191,15 +187,16 @@ def _cores() -> int:
 
 def _compile_from_stdin() -> None:
     """The process of `start_model_spread_process`: its settings from stdin (a pickle), JAX set up
-    as in the process that started it, then the spread's `fw.traction` calls (`compile_model_spread`)
-    and the executables' writes."""
+    as in the process that started it, then the spread's `fw.traction` calls (their values are not
+    kept: the kernels are compiled and stored) and the executables' writes."""
     settings = pickle.load(sys.stdin.buffer)
     if settings["fast"]:
         use_fast_compile_options()      # before the first computation, as the starting process did
     jax.config.update("jax_enable_x64", settings["x64"])
     jax.config.update("jax_numpy_dtype_promotion", settings["promotion"])
     enable_compilation_cache()
-    _compile_tractions(**settings["kernels"])
+    for model in settings["models"]:
+        traction(*settings["arguments"], model=model, check=False)
     kernel_store.flush()
 
 
